@@ -1,0 +1,1 @@
+"""LWA4 obstacle-avoidance application: CLI, interactive viser server, experiments, benchmark."""

@@ -1,0 +1,118 @@
+"""Schunk LWA4 description: the paper's Table 1 and every number the paper leaves open.
+
+This module is the single source of truth for the robot. `python -m robot.meshes` turns it
+into `robot/lwa4.urdf` and the mesh files under `robot/meshes/`; the tests check that the
+URDF, Pinocchio and an independent DH product all agree.
+
+Readings fixed by the project (see README "Model readings"):
+
+* Standard DH, Table 1: ``T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` with ``a = 0``.
+* Tool (flange) offset of 0.0815 m along z7: the tracked point. With ``d7 = 0`` the tip would
+  sit at the wrist centre, the planar test of section 6.1 would lose its redundancy and
+  x = 0.49 m would be out of reach.
+* Initial configuration ``q0 = [0, -25, 0, -35, 0, -10, 0]`` deg (the paper's garbled
+  "[0.25 0.35 0.10 0]" with the even joints negated so that the arm leans toward +x, where
+  the obstacles and x0 = +0.49 m are).
+* Link geometry for distances: capsules of radius 0.04 m on the segments between distinct
+  joint origins (base column, upper arm = the paper's "link two", forearm, tool).
+* Masses from the Schunk module figures, cylinder inertias (radius 0.06 m) centred mid-link.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+NQ = 7
+"""Number of revolute joints."""
+
+DH_D = (0.3, 0.0, 0.328, 0.0, 0.317248, 0.0, 0.0)
+"""Table 1 link offsets d_i [m]."""
+DH_A = (0.0,) * NQ
+"""Table 1 link lengths a_i [m]."""
+DH_ALPHA = (math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, 0.0)
+"""Table 1 link twists alpha_i [rad]."""
+
+TOOL_OFFSET = 0.0815
+"""Distance of the tracked tool point from the wrist centre along z7 [m]."""
+
+Q0_DEG = (0.0, -25.0, 0.0, -35.0, 0.0, -10.0, 0.0)
+"""Initial configuration of section 6 under this project's reading [deg]."""
+Q0 = np.deg2rad(np.array(Q0_DEG))
+
+LINK_MASSES = (3.6, 2.0, 2.0, 1.2, 1.2, 1.9, 0.3)
+"""Mass of the body moved by joint i (Schunk module figures) [kg]."""
+INERTIA_RADIUS = 0.06
+"""Radius of the solid cylinders used for the link inertias [m]."""
+SHORT_CYLINDER = 0.06
+"""Length of the cylinder that models a zero-length DH link at its joint [m]."""
+
+# Joint limits. Indicative values for the Schunk PRL+ rotary modules that make up the
+# 7-DoF LWA4 (PRL+ 120 at the shoulder, PRL+ 100 at the elbow, PRL+ 80 / 60 at the wrist),
+# rounded from the manufacturer's module catalogue: peak torque and no-load speed at the
+# output. The paper gives no limits and its simulation applies none; here the plant flags a
+# torque beyond them and clamps positions at them (see robot.sim).
+JOINT_LOWER_DEG = (-170.0, -120.0, -170.0, -120.0, -170.0, -120.0, -170.0)
+"""Lower position limits [deg]."""
+JOINT_UPPER_DEG = (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 170.0)
+"""Upper position limits [deg]."""
+JOINT_VELOCITY = (1.26, 1.26, 1.26, 1.26, 1.92, 1.92, 1.92)
+"""Velocity limits [rad/s] (72 deg/s shoulder/elbow, 110 deg/s wrist)."""
+JOINT_EFFORT = (216.0, 216.0, 136.0, 136.0, 41.0, 41.0, 13.0)
+"""Peak torque limits [N·m]."""
+
+CAPSULE_RADIUS = 0.04
+"""Radius of every link capsule used for distances [m]; reproduces the paper's 71.66 and
+78.43 mm initial distances of section 6.1."""
+
+
+@dataclass(frozen=True)
+class LinkSegment:
+    """One link capsule: the segment between two distinct joint origins.
+
+    Attributes:
+        role: Name used in results (``base``, ``upper_arm``, ``forearm``, ``tool``).
+        body: URDF link that carries the segment.
+        joint_index: Index (0-based) of the joint that moves ``body``.
+        length: Segment length along the body's z axis, from its origin [m].
+    """
+
+    role: str
+    body: str
+    joint_index: int
+    length: float
+
+
+LINK_SEGMENTS = (
+    LinkSegment("base", "link_1", 0, DH_D[0]),
+    LinkSegment("upper_arm", "link_3", 2, DH_D[2]),
+    LinkSegment("forearm", "link_5", 4, DH_D[4]),
+    LinkSegment("tool", "link_7", 6, TOOL_OFFSET),
+)
+"""The four moving link capsules. The base column turns with joint 1 about its own axis,
+so its closest points never move (its Jacobian is zero); it is kept for clearance reports."""
+
+JOINT_NAMES = tuple(f"joint_{i + 1}" for i in range(NQ))
+LINK_NAMES = ("base_link", *(f"link_{i + 1}" for i in range(NQ)))
+TOOL_FRAME = "tool"
+
+
+def dh_transform(theta: float, d: float, a: float, alpha: float) -> npt.NDArray[np.float64]:
+    """Standard DH transform ``Rz(theta) Tz(d) Tx(a) Rx(alpha)``.
+
+    Returns:
+        (4, 4) homogeneous transform.
+    """
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, a * ct],
+            [st, ct * ca, -ct * sa, a * st],
+            [0.0, sa, ca, d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )

@@ -1,0 +1,233 @@
+"""Generate the LWA4 URDF and its visual meshes from the DH table.
+
+Run ``python -m robot.meshes`` to rebuild ``robot/lwa4.urdf`` and ``robot/meshes/*.stl``.
+No manufacturer mesh is shipped: the look of the arm (cylindrical rotary modules,
+alternating light grey and black, round joint housings, a flange at the tip) is made here
+with trimesh primitives sized from Table 1. The output is deterministic, so the tests can
+regenerate it and compare bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import trimesh
+
+from robot import description as desc
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+URDF_PATH = PACKAGE_DIR / "lwa4.urdf"
+MESH_DIR = PACKAGE_DIR / "meshes"
+
+SECTIONS = 48
+"""Facets around every cylinder: smooth enough to look round, small on disk."""
+HOUSING_RADIUS = (0.07, 0.07, 0.06, 0.06, 0.05, 0.05, 0.045)
+"""Radius of the black joint housing at the distal end of link i [m]."""
+MODULE_RADIUS = (0.06, 0.06, 0.05, 0.05, 0.042, 0.042, 0.038)
+"""Radius of the light-grey module body of link i [m]."""
+LIGHT_RGBA = (0.78, 0.79, 0.80, 1.0)
+DARK_RGBA = (0.10, 0.10, 0.11, 1.0)
+
+
+def _axis_transform(axis: npt.NDArray[np.float64], centre: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Transform that maps a z-aligned primitive at the origin onto ``axis`` at ``centre``."""
+    T = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], axis)
+    T[:3, 3] = centre
+    return T
+
+
+def _cylinder(radius: float, z0: float, z1: float) -> trimesh.Trimesh:
+    return trimesh.creation.cylinder(
+        radius=radius,
+        height=z1 - z0,
+        sections=SECTIONS,
+        transform=_axis_transform(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, (z0 + z1) / 2])),
+    )
+
+
+def _housing(radius: float, axis: npt.NDArray[np.float64], z: float) -> trimesh.Trimesh:
+    """A round joint housing: a cylinder along the next joint axis with domed ends."""
+    return trimesh.creation.capsule(
+        height=1.3 * radius,
+        radius=radius,
+        count=[SECTIONS, SECTIONS // 2],
+        transform=_axis_transform(axis, np.array([0.0, 0.0, z])),
+    )
+
+
+def link_meshes() -> dict[str, tuple[trimesh.Trimesh, trimesh.Trimesh | None]]:
+    """Light and dark visual meshes per URDF link, in that link's frame.
+
+    Returns:
+        ``{link_name: (light_mesh, dark_mesh or None)}``.
+    """
+    out: dict[str, tuple[trimesh.Trimesh, trimesh.Trimesh | None]] = {}
+    base_light = _cylinder(0.075, 0.0, 0.02)
+    base_dark = _cylinder(0.09, 0.02, 0.05)
+    out["base_link"] = (base_light, base_dark)
+    for i in range(desc.NQ):
+        d = desc.DH_D[i]
+        alpha = desc.DH_ALPHA[i]
+        r_mod, r_hous = MODULE_RADIUS[i], HOUSING_RADIUS[i]
+        # The next joint axis z_i seen from link i's frame: Rx(alpha_i) e_z.
+        next_axis = np.array([0.0, -math.sin(alpha), math.cos(alpha)])
+        if i == desc.NQ - 1:
+            # Wrist rotator and tool flange up to the tracked point.
+            light = _cylinder(r_mod, 0.0, desc.TOOL_OFFSET - 0.012)
+            dark = _cylinder(0.045, desc.TOOL_OFFSET - 0.012, desc.TOOL_OFFSET)
+        elif d > 0.0:
+            z0 = 0.05 if i == 0 else 0.6 * HOUSING_RADIUS[i - 1]
+            light = _cylinder(r_mod, z0, d - 0.6 * r_hous)
+            dark = _housing(r_hous, next_axis, d)
+        else:
+            # Zero-length DH link: a rotary module housing only, light grey so the arm
+            # alternates light module / dark joint along its length.
+            light = _housing(r_hous, next_axis, 0.0)
+            dark = None
+        out[desc.LINK_NAMES[i + 1]] = (light, dark)
+    return out
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def _inertial_xml(i: int) -> str:
+    m = desc.LINK_MASSES[i]
+    d = desc.DH_D[i]
+    length = d if d > 0.0 else desc.SHORT_CYLINDER
+    zc = d / 2 if d > 0.0 else 0.0
+    r = desc.INERTIA_RADIUS
+    ixx = m * (3 * r**2 + length**2) / 12
+    izz = m * r**2 / 2
+    return (
+        f'    <inertial>\n      <origin xyz="0 0 {_fmt(zc)}" rpy="0 0 0"/>\n'
+        f'      <mass value="{_fmt(m)}"/>\n'
+        f'      <inertia ixx="{_fmt(ixx)}" ixy="0" ixz="0" iyy="{_fmt(ixx)}" iyz="0" izz="{_fmt(izz)}"/>\n'
+        "    </inertial>\n"
+    )
+
+
+def _collision_xml(length: float) -> str:
+    """A capsule as URDF allows it: cylinder plus two end spheres (same union)."""
+    r = desc.CAPSULE_RADIUS
+    parts = [
+        f'    <collision name="capsule_cylinder">\n      <origin xyz="0 0 {_fmt(length / 2)}" rpy="0 0 0"/>\n'
+        f'      <geometry><cylinder radius="{_fmt(r)}" length="{_fmt(length)}"/></geometry>\n    </collision>\n'
+    ]
+    for name, z in (("capsule_start", 0.0), ("capsule_end", length)):
+        parts.append(
+            f'    <collision name="{name}">\n      <origin xyz="0 0 {_fmt(z)}" rpy="0 0 0"/>\n'
+            f'      <geometry><sphere radius="{_fmt(r)}"/></geometry>\n    </collision>\n'
+        )
+    return "".join(parts)
+
+
+def _visual_xml(link: str, has_dark: bool) -> str:
+    xml = (
+        f'    <visual name="{link}_light">\n      <geometry><mesh filename="meshes/{link}_light.stl"/></geometry>\n'
+        '      <material name="lwa4_light"/>\n    </visual>\n'
+    )
+    if has_dark:
+        xml += (
+            f'    <visual name="{link}_dark">\n      <geometry><mesh filename="meshes/{link}_dark.stl"/></geometry>\n'
+            '      <material name="lwa4_dark"/>\n    </visual>\n'
+        )
+    return xml
+
+
+def urdf_text(meshes: dict[str, tuple[trimesh.Trimesh, trimesh.Trimesh | None]]) -> str:
+    """The URDF of the LWA4 as text (standard DH of Table 1 turned into joint origins).
+
+    DH to URDF: joint i+1 sits in link i's frame at ``Tz(d_i) Rx(alpha_i)``, i.e. origin
+    ``xyz = (0, 0, d_i)``, ``rpy = (alpha_i, 0, 0)``, and turns about its own z axis; the
+    joint variable is ``theta_i``. Link i's frame is DH frame i-1 turned by ``theta_i``.
+    """
+    lines = [
+        '<?xml version="1.0"?>\n',
+        "<!-- Generated by `python -m robot.meshes` from robot/description.py. Do not edit. -->\n",
+        "<!-- Schunk LWA4, standard DH of Table 1; tool offset, inertias and limits as documented there. -->\n",
+        '<robot name="lwa4">\n',
+        f'  <material name="lwa4_light"><color rgba="{" ".join(_fmt(c) for c in LIGHT_RGBA)}"/></material>\n',
+        f'  <material name="lwa4_dark"><color rgba="{" ".join(_fmt(c) for c in DARK_RGBA)}"/></material>\n',
+        '  <link name="base_link">\n',
+        _visual_xml("base_link", True),
+        "  </link>\n",
+    ]
+    for i in range(desc.NQ):
+        link = desc.LINK_NAMES[i + 1]
+        parent = desc.LINK_NAMES[i]
+        if i == 0:
+            xyz, rpy = "0 0 0", "0 0 0"
+        else:
+            xyz = f"0 0 {_fmt(desc.DH_D[i - 1])}"
+            rpy = f"{_fmt(desc.DH_ALPHA[i - 1])} 0 0"
+        lo = math.radians(desc.JOINT_LOWER_DEG[i])
+        hi = math.radians(desc.JOINT_UPPER_DEG[i])
+        lines += [
+            f'  <joint name="{desc.JOINT_NAMES[i]}" type="revolute">\n',
+            f'    <parent link="{parent}"/>\n    <child link="{link}"/>\n',
+            f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n    <axis xyz="0 0 1"/>\n',
+            f'    <limit lower="{_fmt(lo)}" upper="{_fmt(hi)}" velocity="{_fmt(desc.JOINT_VELOCITY[i])}" '
+            f'effort="{_fmt(desc.JOINT_EFFORT[i])}"/>\n',
+            "  </joint>\n",
+            f'  <link name="{link}">\n',
+            _inertial_xml(i),
+            _visual_xml(link, meshes[link][1] is not None),
+        ]
+        seg = next((s for s in desc.LINK_SEGMENTS if s.body == link), None)
+        if seg is not None:
+            lines.append(_collision_xml(seg.length))
+        lines.append("  </link>\n")
+    # DH frame 7 coincides with link_7's frame (d7 = 0, alpha7 = 0); the tool point sits
+    # TOOL_OFFSET further along z7.
+    lines += [
+        f'  <joint name="{desc.TOOL_FRAME}_joint" type="fixed">\n',
+        f'    <parent link="{desc.LINK_NAMES[-1]}"/>\n    <child link="{desc.TOOL_FRAME}"/>\n',
+        f'    <origin xyz="0 0 {_fmt(desc.TOOL_OFFSET)}" rpy="0 0 0"/>\n',
+        "  </joint>\n",
+        f'  <link name="{desc.TOOL_FRAME}"/>\n',
+        "</robot>\n",
+    ]
+    return "".join(lines)
+
+
+def write_all(urdf_path: Path = URDF_PATH, mesh_dir: Path = MESH_DIR) -> list[Path]:
+    """Write the URDF and all mesh files.
+
+    Args:
+        urdf_path: Where the URDF goes; meshes are referenced relative to it.
+        mesh_dir: Folder for the STL files (must be ``urdf_path.parent / "meshes"``).
+
+    Returns:
+        Every file written.
+    """
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    meshes = link_meshes()
+    written = []
+    for link, (light, dark) in meshes.items():
+        for kind, mesh in (("light", light), ("dark", dark)):
+            if mesh is None:
+                continue
+            path = mesh_dir / f"{link}_{kind}.stl"
+            path.write_bytes(trimesh.exchange.stl.export_stl(mesh))
+            written.append(path)
+    urdf_path.write_text(urdf_text(meshes))
+    written.append(urdf_path)
+    return written
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=PACKAGE_DIR, help="folder for lwa4.urdf and meshes/")
+    args = parser.parse_args()
+    for path in write_all(args.out / "lwa4.urdf", args.out / "meshes"):
+        print(path)
+
+
+if __name__ == "__main__":
+    main()
