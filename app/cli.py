@@ -1,10 +1,24 @@
-"""Command line: ``lwa4-avoid {serve,run,bench}``."""
+"""Command line: ``lwa4-avoid {serve,run,bench}``.
+
+Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
+``main(args) -> int``; this file only wires them. Bad parameters end with a clear message
+and exit status 2, never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
+
+from robot.errors import InvalidParameter
+
+SUBCOMMANDS = {
+    "serve": ("app.server", "interactive viser server (http://127.0.0.1:8080)"),
+    "run": ("app.experiments", "run one of the paper's experiments headless"),
+    "bench": ("app.bench", "time one control step against the raw Pinocchio/coal kernel floor"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -14,17 +28,30 @@ def build_parser() -> argparse.ArgumentParser:
         "paper experiments and benchmark.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("serve", help="interactive viser server (http://127.0.0.1:8080)")
-    sub.add_parser("run", help="run one of the paper's experiments headless")
-    sub.add_parser("bench", help="time one control step against the raw kernel floor")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue
+        module.add_arguments(p)
+        p.set_defaults(_main=module.main)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    parser.error(f"'{args.command}' is not implemented yet")
-    return 2
+    run = getattr(args, "_main", None)
+    if run is None:
+        parser.error(f"'{args.command}' is not available in this build")
+    try:
+        return int(run(args) or 0)
+    except InvalidParameter as exc:
+        parser.exit(2, f"lwa4-avoid {args.command}: error: {exc}\n")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,146 @@
+"""Sub-task objective functions: the escape velocity of Eq. (18) and the classic baselines.
+
+Every method here produces the sub-task joint velocity of Eq. (16)/(17) in the same form,
+
+    g = sum_i sum_j J_ci^T (s(d_ij) u_ij),
+
+where ``d_ij`` is the surface distance of link i to obstacle j [m], ``u_ij`` the unit vector
+from obstacle j to the closest point on link i (moving along it increases ``d_ij``) and
+``J_ci`` the translational Jacobian of that closest point. Only the scalar *escape speed*
+``s(d)`` differs, so a method is a small frozen dataclass with ``escape_speed``; the controller
+never changes when one is added. For the gradient methods, ``grad_q d_ij = J_ci^T u_ij``, so
+``s(d) = k df/dd`` with the sign that increases clearance.
+
+Distances below zero (penetration) are clamped where a method would otherwise grow without
+bound; the clamp is a documented parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from robot.errors import InvalidParameter, check_range
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@runtime_checkable
+class Objective(Protocol):
+    """A sub-task objective: escape speed per link-obstacle pair."""
+
+    name: ClassVar[str]
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        """Scalar speed ``s(d)`` along ``u`` for each pair.
+
+        Args:
+            d: Surface distances ``(n_pairs,)`` [m].
+
+        Returns:
+            ``(n_pairs,)`` [m/s] for the escape velocity, [m/s per unit gain] for the others.
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class EscapeVelocity:
+    """The paper's new method, Eq. (17)-(18): ``v_cij = v_m exp(-d_ij / lambda) u_ij``.
+
+    The paper writes ``exp(-d)``; ``length_scale = 1 m`` reproduces it literally with d in
+    metres. ``d`` is clamped at 0 so the escape speed never exceeds ``v_m``.
+    """
+
+    v_m: float = 20.0
+    """Maximum escape speed [m/s] (paper: 20 in section 6.2)."""
+    length_scale: float = 1.0
+    """Decay length lambda [m] (paper, literally: 1 m)."""
+    name: ClassVar[str] = "escape-velocity"
+
+    def __post_init__(self) -> None:
+        check_range("v_m", self.v_m, 0.0, 1000.0, unit="m/s")
+        check_range("lambda", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        return self.v_m * np.exp(-np.maximum(d, 0.0) / self.length_scale)
+
+
+@dataclass(frozen=True)
+class MinDistance:
+    """Sum of minimum distances, Eq. (1): ``f = sum d_ij``, maximised, ``g = k grad f``.
+
+    ``s(d) = k`` for every pair: every obstacle pushes equally hard, near or far.
+    """
+
+    gain: float = 1.0
+    """Scalar gain k of Eq. (16) [m/s]."""
+    name: ClassVar[str] = "min-distance"
+
+    def __post_init__(self) -> None:
+        check_range("gain", self.gain, 0.0, 1e6)
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        return np.full_like(d, self.gain)
+
+
+@dataclass(frozen=True)
+class SquaredDistance:
+    """Sum of squared minimum distances: ``f = sum d_ij^2``, maximised, ``s(d) = 2 k d``.
+
+    Far obstacles dominate (the paper's criticism). ``d`` is clamped at 0 so a penetrating
+    pair never pulls the link further in.
+    """
+
+    gain: float = 1.0
+    """Scalar gain k of Eq. (16) [1/s]."""
+    name: ClassVar[str] = "squared-distance"
+
+    def __post_init__(self) -> None:
+        check_range("gain", self.gain, 0.0, 1e6)
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        return 2.0 * self.gain * np.maximum(d, 0.0)
+
+
+@dataclass(frozen=True)
+class ReciprocalDistance:
+    """Sum of reciprocal distances: ``f = sum 1/d_ij``, minimised, ``s(d) = k / d^2``.
+
+    The paper's section 6.1 baseline ("(d2/d2^2) + (d1/d1^2) as the gradient"). Unbounded as
+    d -> 0, so d is clamped at ``d_min``.
+    """
+
+    gain: float = 1.0
+    """Scalar gain k of Eq. (16) [m^3/s]."""
+    d_min: float = 1e-3
+    """Distance below which 1/d^2 is held constant [m]."""
+    name: ClassVar[str] = "reciprocal"
+
+    def __post_init__(self) -> None:
+        check_range("gain", self.gain, 0.0, 1e6)
+        check_range("d_min", self.d_min, 0.0, 1.0, lo_open=True, unit="m")
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        dc = np.maximum(d, self.d_min)
+        return self.gain / (dc * dc)
+
+
+METHODS: dict[str, type] = {cls.name: cls for cls in (EscapeVelocity, ReciprocalDistance, MinDistance, SquaredDistance)}
+"""Objective classes by their result-file name."""
+
+
+def make_objective(method: str, **kwargs: float) -> Objective:
+    """Build an objective by name; unknown keyword arguments for that method are ignored.
+
+    Raises:
+        InvalidParameter: unknown method or out-of-range value.
+    """
+    try:
+        cls = METHODS[method]
+    except KeyError:
+        raise InvalidParameter(f"method must be one of {sorted(METHODS)}, got {method!r}") from None
+    fields = {f for f in cls.__dataclass_fields__ if not f.startswith("_") and f != "name"}
+    return cls(**{k: v for k, v in kwargs.items() if k in fields})
