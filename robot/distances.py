@@ -187,12 +187,12 @@ class CoalDistances:
     def compute(self, model: pin.Model, data: pin.Data, q: FloatArray) -> PairDistances:
         """Distances at ``q`` (runs forward kinematics)."""
         pin.computeDistances(model, data, self.geom_model, self.geom_data, q)
-        L, O = self.n_links, self.n_obs
-        d = np.empty((L, O))
-        p_link = np.empty((L, O, 3))
-        u = np.empty((L, O, 3))
+        n_l, n_o = self.n_links, self.n_obs
+        d = np.empty((n_l, n_o))
+        p_link = np.empty((n_l, n_o, 3))
+        u = np.empty((n_l, n_o, 3))
         for idx, res in enumerate(self.geom_data.distanceResults):
-            k, j = divmod(idx, O)
+            k, j = divmod(idx, n_o)
             # A sphere of radius 0 is modelled with 1e-12 m: add it back.
             d[k, j] = res.min_distance + (1e-12 if self._radii[j] <= 0.0 else 0.0)
             p1 = res.getNearestPoint1()

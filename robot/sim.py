@@ -343,9 +343,9 @@ class Simulation:
             r.link_min[i] = np.inf
         r.count += 1
 
-    def run(self, duration: float, progress: object | None = None) -> None:
+    def run(self, duration: float) -> None:
         """Step for ``duration`` seconds of simulated time."""
-        n = int(round(check_range("duration", duration, 0.0, 3600.0, unit="s") / self._params.dt))
+        n = round(check_range("duration", duration, 0.0, 3600.0, unit="s") / self._params.dt)
         for _ in range(n):
             self.step()
 
