@@ -173,6 +173,6 @@ def test_null_space_motion_never_moves_the_hand(robot: robot_model.RobotModel) -
     q0 = robot_model.q0_of(robot)
     pin.framesForwardKinematics(robot.model, data, q0)
     x0 = data.oMf[robot.tool_frame_id].translation.copy()
-    errs, tips, qs = simulate_closed_loop(robot, params, x0, field, 2.0)
+    _errs, tips, qs = simulate_closed_loop(robot, params, x0, field, 2.0)
     assert np.abs(qs - q0).max() > np.deg2rad(10.0)  # the arm really moves in its null space
     assert np.linalg.norm(tips - x0, axis=1).max() < 1e-4

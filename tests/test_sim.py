@@ -42,7 +42,7 @@ def test_trapezoid_profile_of_fig_11() -> None:
     sd = np.array([trapezoid_profile(t, 0.4, 0.06, 1.0)[1] for t in ts])
     assert abs(s[-1] - 0.4) < 1e-12 and abs(sd.max() - 0.06) < 1e-12
     assert_allclose(np.gradient(s, ts), sd, atol=1e-4)  # sd is the derivative of s
-    x, xd, xdd = line.sample(3.0)
+    x, xd, _xdd = line.sample(3.0)
     assert_allclose(x, [0.49 - 0.03 - 0.06 * 2.0, 0.0, 0.784], atol=1e-12)
     assert_allclose(xd, [-0.06, 0.0, 0.0], atol=1e-12)
     loop = Line((0.49, 0.0, 0.784), loop=True)
