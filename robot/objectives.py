@@ -62,7 +62,7 @@ class EscapeVelocity:
 
     def __post_init__(self) -> None:
         check_range("v_m", self.v_m, 0.0, 1000.0, unit="m/s")
-        check_range("lambda", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
+        check_range("length_scale (lambda)", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
 
     def escape_speed(self, d: FloatArray) -> FloatArray:
         return self.v_m * np.exp(-np.maximum(d, 0.0) / self.length_scale)

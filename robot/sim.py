@@ -39,6 +39,8 @@ MAX_TASK_ERROR = 0.5
 """Tip error beyond which the closed loop is declared diverged [m]."""
 MAX_JOINT_SPEED = 50.0
 """Joint speed beyond which the closed loop is declared diverged [rad/s]."""
+MAX_RECORD_ROWS = 2_000_000
+"""Largest recorder capacity (rows); the recorder is a preallocated ring buffer."""
 
 
 @dataclass(frozen=True)
@@ -58,9 +60,11 @@ class SimParams:
 
     def __post_init__(self) -> None:
         check_range("dt", self.dt, 0.0, 0.05, lo_open=True, unit="s")
+        if not isinstance(self.controller, ctl.ControllerParams):
+            raise InvalidParameter(f"controller must be a ControllerParams, got {self.controller!r}")
         if self.joint_limits not in ("flag", "clamp"):
             raise InvalidParameter(f"joint_limits must be 'flag' or 'clamp', got {self.joint_limits!r}")
-        if not hasattr(self.objective, "escape_speed"):
+        if not callable(getattr(self.objective, "escape_speed", None)):
             raise InvalidParameter(f"objective must provide escape_speed(d), got {self.objective!r}")
 
 
@@ -78,17 +82,33 @@ class Obstacles:
 
     @staticmethod
     def of(centres: object, radii: object | None = None) -> Obstacles:
-        """Validate and build; ``radii`` defaults to zeros."""
-        c = np.array(centres, dtype=float).reshape(-1, 3)
-        r = np.zeros(len(c)) if radii is None else np.array(radii, dtype=float).reshape(-1)
+        """Validate and build; ``radii`` defaults to zeros.
+
+        Raises:
+            InvalidParameter: not numbers, not ``(n, 3)``, more than ``MAX_OBSTACLES``,
+                a centre coordinate outside [-100, 100] m or a radius outside [0, 10] m
+                (NaN and inf included).
+        """
+        try:
+            c = np.array(centres, dtype=float)
+            r = np.zeros(c.size // 3) if radii is None else np.array(radii, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise InvalidParameter(f"obstacle centres and radii must be numbers, got {centres!r}, {radii!r}") from None
+        if c.size % 3 or (c.ndim > 1 and c.shape[-1] != 3):
+            raise InvalidParameter(f"obstacle centres must have shape (n, 3) [m], got shape {c.shape}")
+        c = c.reshape(-1, 3)
         if len(r) != len(c):
             raise InvalidParameter(f"got {len(c)} obstacle centres but {len(r)} radii")
         if len(c) > MAX_OBSTACLES:
             raise InvalidParameter(f"at most {MAX_OBSTACLES} obstacles, got {len(c)}")
         if not np.isfinite(c).all() or (np.abs(c) > 100.0).any():
-            raise InvalidParameter("obstacle centres must be finite and within 100 m of the base")
+            bad = c[~(np.isfinite(c) & (np.abs(c) <= 100.0)).all(axis=1)][0]
+            raise InvalidParameter(
+                f"obstacle centres must be finite and in [-100, 100] m per axis, got {tuple(bad.tolist())}"
+            )
         if not np.isfinite(r).all() or (r < 0).any() or (r > 10.0).any():
-            raise InvalidParameter("obstacle radius must be in [0, 10] m")
+            bad_r = r[~(np.isfinite(r) & (r >= 0) & (r <= 10.0))][0]
+            raise InvalidParameter(f"obstacle radii must be in [0, 10] m, got {bad_r}")
         return Obstacles(c, r)
 
     def __len__(self) -> int:
@@ -183,6 +203,18 @@ class Simulation:
         record_capacity: int = 20000,
         record_every: int = 1,
     ) -> None:
+        if not isinstance(obstacles, Obstacles):
+            raise InvalidParameter(f"obstacles must be an Obstacles (use Obstacles.of), got {type(obstacles).__name__}")
+        if trajectory is not None and not callable(getattr(trajectory, "sample", None)):
+            raise InvalidParameter(f"trajectory must provide sample(t), got {trajectory!r}")
+        capacity = check_range("record_capacity", record_capacity, 1, MAX_RECORD_ROWS, unit="rows")
+        every = check_range("record_every", record_every, 1, 1e6, unit="steps")
+        if capacity != int(capacity) or every != int(every):
+            raise InvalidParameter(
+                f"record_capacity and record_every must be integers, got {record_capacity}, {record_every}"
+            )
+        if params is not None and not isinstance(params, SimParams):
+            raise InvalidParameter(f"params must be a SimParams, got {params!r}")
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
@@ -192,9 +224,9 @@ class Simulation:
             raise InvalidParameter(f"q0 must be {self.model.nq} finite joint angles")
         self.obstacles = obstacles
         self.n_links = len(robot.segment_joint_ids)
-        self.record_every = max(int(record_every), 1)
+        self.record_every = int(every)
         self.recorder = Recorder(
-            record_capacity, self.model.nv, self.n_links, len(obstacles), len(self._params.controller.task_axes)
+            int(capacity), self.model.nv, self.n_links, len(obstacles), len(self._params.controller.task_axes)
         )
         self._lower = self.model.lowerPositionLimit.copy()
         self._upper = self.model.upperPositionLimit.copy()
@@ -245,7 +277,14 @@ class Simulation:
         self._params = new
 
     def set_obstacles(self, obstacles: Obstacles) -> None:
-        """Replace the obstacles (the next step sees them)."""
+        """Replace the obstacles (the next step sees them).
+
+        Raises:
+            InvalidParameter: ``obstacles`` is not an :class:`Obstacles` (build it with
+                :meth:`Obstacles.of`, which validates it).
+        """
+        if not isinstance(obstacles, Obstacles):
+            raise InvalidParameter(f"obstacles must be an Obstacles (use Obstacles.of), got {type(obstacles).__name__}")
         if len(obstacles) != len(self.obstacles):
             self.recorder.resize_obstacles(len(obstacles))
             self._was_colliding = np.zeros((self.n_links, len(obstacles)), dtype=bool)

@@ -9,7 +9,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from robot.errors import InvalidParameter, check_range
+from robot.errors import InvalidParameter, check_point, check_range
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -84,10 +84,14 @@ class Line:
     """Go back and forth forever instead of stopping at the end."""
 
     def __post_init__(self) -> None:
+        check_point("start", self.start)
         check_range("length", self.length, 0.0, 2.0, unit="m")
         check_range("speed", self.speed, 0.0, 2.0, lo_open=True, unit="m/s")
         check_range("ramp", self.ramp, 0.0, 60.0, unit="s")
-        n = float(np.linalg.norm(self.direction))
+        try:
+            n = float(np.linalg.norm(np.array(self.direction, dtype=float).reshape(3)))
+        except (TypeError, ValueError):
+            n = math.nan
         if not math.isfinite(n) or n < 1e-9:
             raise InvalidParameter(f"direction must be a non-zero finite vector, got {self.direction}")
 
@@ -95,6 +99,8 @@ class Line:
     def duration(self) -> float:
         """Time to reach the end of the line [s]."""
         vpk = min(self.speed, self.length / self.ramp) if self.ramp > 0 else self.speed
+        if vpk <= 0.0:  # zero length: the two ramps of a standstill
+            return 2 * self.ramp
         return 2 * self.ramp + max(self.length - vpk * self.ramp, 0.0) / vpk
 
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -133,8 +139,16 @@ class MovableTarget:
     _xd: FloatArray = field(init=False, repr=False)
     _xdd: FloatArray = field(init=False, repr=False)
 
+    def __setattr__(self, name: str, value: object) -> None:
+        # ``goal`` is swapped from other threads (the GUI): validate it at that boundary so a
+        # NaN or far-away goal never reaches the loop.
+        if name in ("start", "goal"):
+            value = check_point(name, value)
+        object.__setattr__(self, name, value)
+
     def __post_init__(self) -> None:
         check_range("omega", self.omega, 0.0, 100.0, lo_open=True, unit="rad/s")
+        check_range("max_acc", self.max_acc, 0.0, 1000.0, lo_open=True, unit="m/s^2")
         self._x = np.array(self.start, dtype=float)
         self._xd = np.zeros(3)
         self._xdd = np.zeros(3)
