@@ -144,3 +144,38 @@ def make_objective(method: str, **kwargs: float) -> Objective:
         raise InvalidParameter(f"method must be one of {sorted(METHODS)}, got {method!r}") from None
     fields = {f for f in cls.__dataclass_fields__ if not f.startswith("_") and f != "name"}
     return cls(**{k: v for k, v in kwargs.items() if k in fields})
+
+
+@dataclass(frozen=True)
+class ReferencedEscapeVelocity:
+    """Eq. (18) parametrised by its speed at a reference distance instead of by ``v_m``:
+    ``s(d) = v_ref exp(-(d - d_ref) / lambda)``, i.e. :class:`EscapeVelocity` with
+    ``v_m = v_ref exp(d_ref / lambda)``.
+
+    Short length scales need ``v_m`` far beyond :class:`EscapeVelocity`'s range (at
+    lambda = 1 mm and d_ref = 0.1 m, ``v_m = v_ref e^100``); this form evaluates the same law
+    without forming that number. ``d`` is clamped at 0 as in :class:`EscapeVelocity`.
+    """
+
+    v_ref: float = 1.0
+    """Escape speed at ``d = d_ref`` [m/s]."""
+    length_scale: float = 1.0
+    """Decay length lambda [m]."""
+    d_ref: float = 0.1
+    """Reference distance [m]."""
+    name: ClassVar[str] = "escape-velocity"
+
+    def __post_init__(self) -> None:
+        check_range("v_ref", self.v_ref, 0.0, 1000.0, unit="m/s")
+        check_range("lambda", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
+        check_range("d_ref", self.d_ref, 0.0, 10.0, unit="m")
+        if self.d_ref / self.length_scale > 700.0:
+            raise InvalidParameter("d_ref / lambda must be at most 700 (v_m would overflow)")
+
+    @property
+    def v_m(self) -> float:
+        """The equivalent maximum escape speed of Eq. (18) [m/s]."""
+        return float(self.v_ref * np.exp(self.d_ref / self.length_scale))
+
+    def escape_speed(self, d: FloatArray) -> FloatArray:
+        return self.v_ref * np.exp(-(np.maximum(d, 0.0) - self.d_ref) / self.length_scale)
