@@ -25,6 +25,7 @@ import pinocchio as pin
 
 from robot import controller as ctl
 from robot import description as desc
+from robot import fast
 from robot.distances import PairDistances, capsule_sphere, segment_endpoints, subtask_vector
 from robot.errors import InvalidParameter, SimulationDiverged, check_range
 from robot.model import RobotModel, q0_of
@@ -191,6 +192,9 @@ class Simulation:
         q0: Initial configuration ``(nq,)`` [rad]; defaults to the project's q0.
         record_capacity: Rows kept by the recorder (a ring buffer).
         record_every: Record one row every this many steps.
+        use_jit: Run the compiled step of :mod:`robot.fast` (same results, several times
+            faster); ``None`` = yes unless the environment sets ``LWA4_NO_JIT=1``. The numpy
+            path runs whenever the objective is not one of the four built-in classes.
     """
 
     def __init__(
@@ -202,6 +206,7 @@ class Simulation:
         q0: FloatArray | None = None,
         record_capacity: int = 20000,
         record_every: int = 1,
+        use_jit: bool | None = None,
     ) -> None:
         if not isinstance(obstacles, Obstacles):
             raise InvalidParameter(f"obstacles must be an Obstacles (use Obstacles.of), got {type(obstacles).__name__}")
@@ -234,6 +239,8 @@ class Simulation:
         self._seg_a = np.empty((self.n_links, 3))
         self._seg_b = np.empty((self.n_links, 3))
         self.trajectory: Trajectory = trajectory if trajectory is not None else self._hold_start()
+        self.use_jit = fast.jit_requested() if use_jit is None else bool(use_jit) and fast.jit_requested(env=False)
+        self._fast: fast.FastStep | None = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -303,6 +310,12 @@ class Simulation:
             SimulationDiverged: the state became non-finite or left its bounds; the state
                 is left as it was before the step.
         """
+        if self.use_jit:
+            if self._fast is None:
+                self._fast = fast.FastStep(self)
+            if self._fast.accepts(self):
+                self._fast.step(self)
+                return
         t0 = time.perf_counter()
         p = self._params
         cp = p.controller
