@@ -216,6 +216,16 @@ class SimCore:
             if isinstance(sim.trajectory, MovableTarget):
                 sim.trajectory.goal = goal
 
+    def path(self) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """End points of the current line task [m] (None for hold and target)."""
+        traj = self.main.trajectory
+        if not isinstance(traj, PhaseShifted):
+            return None
+        line = traj.line
+        u = np.asarray(line.direction, dtype=float)
+        end = np.asarray(line.start) + line.length * u / np.linalg.norm(u)
+        return tuple(map(float, line.start)), (float(end[0]), float(end[1]), float(end[2]))  # type: ignore[return-value]
+
     def sims(self) -> list[Simulation]:
         return [self.main] if self.ghost is None else [self.main, self.ghost]
 
@@ -330,6 +340,8 @@ class Published:
     status: Status
     stats: RunStats
     goal: tuple[float, float, float]
+    path: tuple[tuple[float, float, float], tuple[float, float, float]] | None
+    """End points of the line task's path [m], None for the other tasks."""
     wall: float = field(default_factory=time.perf_counter)
 
 
@@ -483,6 +495,7 @@ class SimThread:
         rate = 1.0 / self.core.main.params.dt
         anchor_wall = time.perf_counter()
         anchor_steps = 0  # steps run since the anchor
+        last_drop = -math.inf
         behind = False
         while not self._stop.is_set():
             extra = self._commands_pending()
@@ -505,9 +518,8 @@ class SimThread:
                 self._dropped += (due - max_lag) / rate
                 anchor_steps += due - max_lag
                 due = max_lag
-                behind = True
-            elif due <= 1:
-                behind = False
+                last_drop = now
+            behind = now - last_drop < 1.0
             for _ in range(due):
                 if not self._guarded_step():
                     break
@@ -551,4 +563,5 @@ class SimThread:
             status=status,
             stats=replace(core.stats),
             goal=core.goal,
+            path=core.path(),
         )

@@ -1,0 +1,341 @@
+"""The control panel, live plots and status panel of the page.
+
+Callbacks run in viser's thread pool. They never touch a simulation: every change goes
+through :class:`Actions` (implemented by :class:`app.server.App`), which builds a new frozen
+settings object or obstacle tuple and publishes it to the simulation thread. A value set from
+the server side (``handle.value = ...``) also fires the callbacks, with ``event.client`` None:
+those are ignored, so that syncing the panel never loops back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+import viser
+
+from app.sim_thread import History, Published
+from app.tasks import BASELINES, MAX_GUI_OBSTACLES, RANGES, SCENES, TASKS, Obstacle, Settings
+from robot import description as desc
+from robot.objectives import METHODS
+
+FloatArray = npt.NDArray[np.float64]
+
+PLOT_WINDOW_S = 10.0
+"""Time shown by the live plots [s]."""
+PLOT_POINTS = 500
+"""Points per series sent to the page."""
+LINK_COLOURS = ("#7f7f7f", "#d62728", "#1f77b4", "#2ca02c")
+JOINT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
+
+SLIDERS: dict[str, tuple[str, float, str]] = {
+    # field: (label, step, hint)
+    "v_m": ("v_m [m/s]", 0.1, "Largest escape speed of Eq. (18)."),
+    "length_scale": ("lambda [m]", 0.005, "Decay length of exp(-d / lambda), Eq. (18); the paper's exp(-d) is 1 m."),
+    "match_distance": ("d_ref [m]", 0.005, "Baselines are scaled to ask for the escape velocity's speed at d_ref."),
+    "kp": ("Kp [1/s²]", 1.0, "Task position gain of Eq. (11)."),
+    "kv": ("Kv [1/s]", 1.0, "Task velocity gain of Eq. (11)."),
+    "kn": ("K_N [1/s]", 1.0, "Null-space velocity gain of Eq. (13)."),
+    "damping": ("damping [m]", 0.005, "Largest damping of the pseudo-inverse, reached at a singularity."),
+    "task_speed": ("task speed [m/s]", 0.01, "Cruise speed of the line tasks."),
+}
+
+
+class Actions(Protocol):
+    """What the panel can ask for; each call only publishes into the simulation thread."""
+
+    def change(self, **changes: Any) -> str | None:
+        """New settings; returns an error message if a value was refused."""
+        ...
+
+    def restore_defaults(self) -> None: ...
+    def pause(self, paused: bool) -> None: ...
+    def step(self) -> None: ...
+    def reset(self) -> None: ...
+    def add_obstacle(self) -> int | None: ...
+    def remove_obstacle(self, uid: int) -> None: ...
+    def edit_obstacle(self, uid: int, centre: tuple[float, float, float], radius: float) -> str | None: ...
+    def load_scene(self, name: str) -> None: ...
+    def obstacle_items(self) -> list[tuple[int, Obstacle]]: ...
+    def download_csv(self, client: viser.ClientHandle) -> None: ...
+    def record(self, seconds: float, client: viser.ClientHandle) -> None: ...
+
+
+def clamp_value(name: str, value: float) -> tuple[float, str | None]:
+    """Clamp a GUI number to its range; returns the value and why it was changed (or None)."""
+    lo, hi, unit = RANGES[name]
+    label = SLIDERS[name][0]
+    if not math.isfinite(value):
+        return lo, f"{label} must be finite: set to {lo:g} {unit}"
+    if value < lo or value > hi:
+        c = min(max(value, lo), hi)
+        return c, f"{label} must be in [{lo:g}, {hi:g}] {unit}: clamped to {c:g}"
+    return value, None
+
+
+class Panel:
+    """Builds every control once and keeps it in sync with the published state."""
+
+    def __init__(self, server: viser.ViserServer, actions: Actions, settings: Settings, scene: str) -> None:
+        self.server = server
+        self.actions = actions
+        gui = server.gui
+        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        self.status = gui.add_markdown("**starting...**")
+        self.failure = gui.add_markdown("", visible=False)
+        self.failure_reset = gui.add_button("Reset after failure", color="red", visible=False)
+        self.failure_reset.on_click(lambda _: actions.reset())
+        self.message = gui.add_markdown("", visible=False)
+        self.handles: dict[str, Any] = {}
+
+        with gui.add_folder("Method"):
+            self.method = gui.add_dropdown("method", tuple(METHODS), initial_value=settings.method)
+            self._on_choice(self.method, "method")
+            for name in ("v_m", "length_scale"):
+                self._slider(name, settings)
+            self.compare = gui.add_dropdown(
+                "compare with",
+                ("off", *BASELINES),
+                initial_value=settings.compare,
+                hint="A translucent ghost arm runs this baseline on the same task and obstacles.",
+            )
+            self._on_choice(self.compare, "compare")
+            self._slider("match_distance", settings)
+        with gui.add_folder("Controller"):
+            for name in ("kp", "kv", "kn", "damping"):
+                self._slider(name, settings)
+            self.compensation = gui.add_dropdown(
+                "compensation N", ("gravity", "full"), initial_value=settings.compensation, hint="N of Eq. (11)."
+            )
+            self._on_choice(self.compensation, "compensation")
+        with gui.add_folder("Task"):
+            self.task = gui.add_dropdown("task", TASKS, initial_value=settings.task)
+            self._on_choice(self.task, "task")
+            self._slider("task_speed", settings)
+        with gui.add_folder("Obstacles"):
+            self.scene = gui.add_dropdown("preset scene", tuple(SCENES), initial_value=scene)
+            load = gui.add_button("Load preset")
+            load.on_click(lambda _: actions.load_scene(str(self.scene.value)))
+            self.selected = gui.add_dropdown("selected obstacle", ("none",), initial_value="none")
+            self.obs_x = gui.add_slider("obstacle x [m]", -1.0, 1.0, 0.005, 0.0)
+            self.obs_y = gui.add_slider("obstacle y [m]", -1.0, 1.0, 0.005, 0.0)
+            self.obs_z = gui.add_slider("obstacle z [m]", 0.0, 1.5, 0.005, 0.5)
+            self.obs_r = gui.add_slider("obstacle radius [m]", 0.0, 0.3, 0.005, 0.0, hint="0 = point obstacle")
+            for h in (self.obs_x, self.obs_y, self.obs_z, self.obs_r):
+                h.on_update(self._edit_obstacle)
+            self.selected.on_update(lambda ev: self._select(ev))
+            add = gui.add_button("Add obstacle", hint=f"Up to {MAX_GUI_OBSTACLES}.")
+            add.on_click(lambda _: self._added(actions.add_obstacle()))
+            remove = gui.add_button("Remove selected")
+            remove.on_click(lambda _: self._remove_selected())
+            self.show_capsules = gui.add_checkbox("show link capsules", False)
+            self.influence = gui.add_slider(
+                "influence distance [m]", 0.02, 1.0, 0.01, 0.3, hint="Pairs closer than this are drawn."
+            )
+        with gui.add_folder("Run"):
+            self.paused = gui.add_checkbox("pause", False)
+            self.paused.on_update(lambda ev: ev.client is not None and actions.pause(bool(self.paused.value)))
+            gui.add_button("Step 10 ms").on_click(lambda _: actions.step())
+            gui.add_button("Reset").on_click(lambda _: actions.reset())
+            gui.add_button("Restore defaults").on_click(lambda _: actions.restore_defaults())
+        with gui.add_folder("Export"):
+            csv = gui.add_button("Download CSV of this run")
+            csv.on_click(lambda ev: ev.client is not None and actions.download_csv(ev.client))
+            self.record_s = gui.add_slider("recording length [s]", 1.0, 20.0, 1.0, 5.0)
+            rec = gui.add_button("Record the scene")
+            rec.on_click(lambda ev: ev.client is not None and actions.record(float(self.record_s.value), ev.client))
+            self.export_note = gui.add_markdown("")
+        with gui.add_folder("Plots"):
+            self.plots = Plots(server)
+        self.sync_obstacles(actions.obstacle_items())
+
+    # ------------------------------------------------------------------ builders
+    def _slider(self, name: str, settings: Settings) -> None:
+        label, step, hint = SLIDERS[name]
+        lo, hi, unit = RANGES[name]
+        h = self.server.gui.add_slider(
+            label, lo, hi, step, float(getattr(settings, name)), hint=f"{hint} Range [{lo:g}, {hi:g}] {unit}."
+        )
+        self.handles[name] = h
+
+        @h.on_update
+        def _(ev: viser.GuiEvent) -> None:
+            if ev.client is None:
+                return
+            value, why = clamp_value(name, float(h.value))
+            err = self.actions.change(**{name: value})
+            self.say(why or err)
+
+    def _on_choice(self, handle: Any, name: str) -> None:
+        self.handles[name] = handle
+
+        @handle.on_update
+        def _(ev: viser.GuiEvent) -> None:
+            if ev.client is not None:
+                self.say(self.actions.change(**{name: str(handle.value)}))
+
+    def say(self, text: str | None) -> None:
+        """Show (or clear) a one-line message under the status panel."""
+        self.message.content = f"⚠ {text}" if text else ""
+        self.message.visible = bool(text)
+
+    # ------------------------------------------------------------------ obstacles
+    def _uid_of(self, label: str) -> int | None:
+        return int(label[1:]) if label.startswith("#") else None
+
+    def _select(self, ev: viser.GuiEvent) -> None:
+        uid = self._uid_of(str(self.selected.value))
+        for u, ob in self.actions.obstacle_items():
+            if u == uid:
+                self._show_obstacle(ob)
+
+    def _show_obstacle(self, ob: Obstacle) -> None:
+        self.obs_x.value, self.obs_y.value, self.obs_z.value = ob.centre
+        self.obs_r.value = ob.radius
+
+    def _edit_obstacle(self, ev: viser.GuiEvent) -> None:
+        if ev.client is None:
+            return
+        uid = self._uid_of(str(self.selected.value))
+        if uid is None:
+            self.say("select an obstacle first (or add one)")
+            return
+        centre = (float(self.obs_x.value), float(self.obs_y.value), float(self.obs_z.value))
+        self.say(self.actions.edit_obstacle(uid, centre, float(self.obs_r.value)))
+
+    def _added(self, uid: int | None) -> None:
+        if uid is None:
+            self.say(f"at most {MAX_GUI_OBSTACLES} obstacles")
+            return
+        self.sync_obstacles(self.actions.obstacle_items(), select=uid)
+
+    def _remove_selected(self) -> None:
+        uid = self._uid_of(str(self.selected.value))
+        if uid is not None:
+            self.actions.remove_obstacle(uid)
+        self.sync_obstacles(self.actions.obstacle_items())
+
+    def sync_obstacles(self, items: list[tuple[int, Obstacle]], select: int | None = None) -> None:
+        """Refresh the obstacle dropdown (and the sliders if the selected one moved)."""
+        labels = tuple(f"#{u}" for u, _ in items) or ("none",)
+        current = self._uid_of(str(self.selected.value))
+        if select is None:
+            select = current if any(u == current for u, _ in items) else (items[0][0] if items else None)
+        if tuple(self.selected.options) != labels:
+            self.selected.options = labels
+        self.selected.value = f"#{select}" if select is not None else "none"
+        for u, ob in items:
+            if u == select:
+                self._show_obstacle(ob)
+
+    def obstacle_moved(self, uid: int, ob: Obstacle) -> None:
+        if self._uid_of(str(self.selected.value)) == uid:
+            self._show_obstacle(ob)
+
+    # ------------------------------------------------------------------ sync
+    def show_settings(self, s: Settings) -> None:
+        """Put every control to the values of ``s`` (after restore defaults or a refusal)."""
+        for name, h in self.handles.items():
+            h.value = getattr(s, name)
+
+    def update_status(self, pub: Published) -> None:
+        st, m = pub.status, pub.main
+        lines = [
+            f"**t = {m.t:.2f} s** · {'paused' if st.paused else 'running'} · "
+            + (
+                f"real time ×{st.rtf:.2f}"
+                if st.realtime
+                else f"**slower than real time** ×{st.rtf:.2f} (dropped {st.dropped_s:.1f} s)"
+            ),
+            f"loop {st.loop_hz:.0f} Hz · step {st.step_us:.0f} µs · tip error {m.error * 1000:.2f} mm",
+            f"min clearance {_mm(m.d)} · collisions {m.collisions}"
+            + (f" · ghost ({pub.settings.compare}): {_mm(pub.ghost.d)}, {pub.ghost.collisions}" if pub.ghost else ""),
+        ]
+        flags = []
+        if m.lambda2 > 0:
+            flags.append(
+                f"near a singularity: pseudo-inverse damped (λ² = {m.lambda2:.1e} m², σ_min = {m.sigma_min * 1000:.1f} mm)"
+            )
+        if m.torque_over_limit:
+            flags.append("a torque exceeds its joint limit")
+        if m.at_joint_limit:
+            flags.append("a joint is at its position limit")
+        lines += [f"⚠ {f}" for f in flags]
+        self.status.content = "  \n".join(lines)
+        failed = st.failure is not None
+        self.failure.content = f"**Simulation stopped:** {st.failure}. Reset to continue." if failed else ""
+        self.failure.visible = failed
+        self.failure_reset.visible = failed
+        if self.paused.value != st.paused:
+            self.paused.value = st.paused
+
+
+def _mm(d: FloatArray) -> str:
+    return f"{float(d.min()) * 1000:.1f} mm" if d.size else "—"
+
+
+class Plots:
+    """The four live uPlot charts."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        gui = server.gui
+        roles = [s.role for s in desc.LINK_SEGMENTS]
+        z = (np.zeros(2),)
+        self.roles = roles
+        dist_series: list[Any] = [{"label": "t [s]"}]
+        dist_series += [
+            {"label": f"{r} [mm]", "stroke": c, "width": 1.5} for r, c in zip(roles, LINK_COLOURS, strict=True)
+        ]
+        dist_series += [
+            {"label": f"ghost {r} [mm]", "stroke": c, "width": 1, "dash": (4, 4), "show": False}
+            for r, c in zip(roles, LINK_COLOURS, strict=True)
+        ]
+        self.distance = gui.add_uplot(
+            z * (1 + 2 * len(roles)), tuple(dist_series), title="clearance to the nearest obstacle [mm]", aspect=1.6
+        )
+        pair = [
+            {"label": "t [s]"},
+            {"label": "main", "stroke": "#d62728", "width": 1.5},
+            {"label": "ghost", "stroke": "#1f77b4", "width": 1, "dash": (4, 4), "show": False},
+        ]
+        self.error = gui.add_uplot(z * 3, tuple(pair), title="tracking error ||e|| [mm]", aspect=1.6)
+        self.e_n = gui.add_uplot(z * 3, tuple(pair), title="null-space error ||e_N|| [rad/s]", aspect=1.6)
+        tau_series: list[Any] = [{"label": "t [s]"}]
+        tau_series += [{"label": f"τ{j + 1}", "stroke": c, "width": 1} for j, c in enumerate(JOINT_COLOURS)]
+        tau_series += [{"label": "limit", "stroke": "#000000", "width": 1, "dash": (6, 3)}]
+        self.torque = gui.add_uplot(
+            z * (2 + len(JOINT_COLOURS)), tuple(tau_series), title="|torque| / limit [%]", aspect=1.6
+        )
+        self._ghost_shown = False
+        self._effort = np.array(desc.JOINT_EFFORT)
+
+    def update(self, history: History, ghost: bool) -> None:
+        rows = history.rows(int(PLOT_WINDOW_S * 100))
+        if len(rows) < 2:
+            return
+        step = max(len(rows) // PLOT_POINTS, 1)
+        rows = rows[::step]
+        c = history.index
+        t = rows[:, c["t_s"]]
+        nl = len(self.roles)
+        main_d = [rows[:, c[f"clearance_{r}_m"]] * 1000 for r in self.roles]
+        ghost_d = [rows[:, c[f"ghost_clearance_{r}_m"]] * 1000 for r in self.roles]
+        self.distance.data = (t, *main_d, *ghost_d)
+        self.error.data = (t, rows[:, c["error_m"]] * 1000, rows[:, c["ghost_error_m"]] * 1000)
+        self.e_n.data = (t, rows[:, c["e_N_rad_s"]], rows[:, c["ghost_e_N_rad_s"]])
+        taus = [np.abs(rows[:, c[f"tau_{j + 1}_Nm"]]) / self._effort[j] * 100 for j in range(len(self._effort))]
+        self.torque.data = (t, *taus, np.full_like(t, 100.0))
+        if ghost != self._ghost_shown:
+            self._ghost_shown = ghost
+            self.distance.series = (
+                *self.distance.series[: 1 + nl],
+                *({**s, "show": ghost} for s in self.distance.series[1 + nl :]),
+            )
+            for h in (self.error, self.e_n):
+                h.series = (*h.series[:2], {**h.series[2], "show": ghost})
+
+
+Callback = Callable[..., None]

@@ -1,0 +1,300 @@
+"""The 3D scene: the arm (and its ghost), capsules, obstacles, task path, distance pairs.
+
+Nodes are created once (obstacle nodes when obstacles are added or removed); every frame only
+sends poses, colours and the pair segments, inside ``server.atomic()``. Only the scene updater
+thread calls :meth:`SceneView.update`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+import trimesh
+import viser
+import yourdfpy
+from viser.extras import ViserUrdf
+
+from app.sim_thread import Published
+from app.tasks import Obstacle
+from robot import description as desc
+from robot.distances import segment_endpoints
+from robot.model import URDF_PATH, RobotModel
+from robot.objectives import EscapeVelocity
+from robot.sim import Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+
+OBSTACLE_RGB = (240, 140, 30)
+"""Obstacle colour while clear."""
+COLLISION_RGB = (220, 20, 20)
+"""Obstacle and pair colour in collision."""
+SAFE_RGB = np.array([40, 190, 80])
+DANGER_RGB = np.array([230, 40, 30])
+GHOST_RGBA = (0.35, 0.55, 1.0, 0.35)
+"""Colour and opacity of the compare-mode ghost arm."""
+POINT_OBSTACLE_DRAW_RADIUS = 0.02
+"""Drawn radius of a point obstacle (radius 0) [m]."""
+ESCAPE_ARROW_LENGTH = 0.08
+"""Drawn length of an escape vector whose speed equals the escape velocity at d_ref [m]."""
+
+
+def wxyz_from_z(axis: FloatArray) -> FloatArray:
+    """Quaternion ``(w, x, y, z)`` rotating the z axis onto ``axis``."""
+    n = float(np.linalg.norm(axis))
+    if n < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    a = axis / n
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ a)
+    if c < -1 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    v = np.cross(z, a)
+    q = np.array([1.0 + c, v[0], v[1], v[2]])
+    return q / np.linalg.norm(q)
+
+
+def distance_rgb(d: FloatArray, influence: float) -> npt.NDArray[np.uint8]:
+    """Colour from safe (green, d >= influence) to danger (red, d <= 0), ``(n, 3)`` uint8."""
+    s = np.clip(np.asarray(d, dtype=float) / max(influence, 1e-9), 0.0, 1.0)[:, None]
+    rgb = DANGER_RGB * (1 - s) + SAFE_RGB * s
+    rgb[np.asarray(d) <= 0.0] = COLLISION_RGB
+    return rgb.astype(np.uint8)
+
+
+def pair_geometry(
+    snap: Snapshot, influence: float, speed_of: Callable[[FloatArray], FloatArray], s_ref: float
+) -> tuple[FloatArray, npt.NDArray[np.uint8], FloatArray, int]:
+    """Closest-point segments and escape arrows of the pairs within ``influence``.
+
+    Returns:
+        ``(segments (n, 2, 3), colours (n, 3), arrows (n, 2, 3), n_collisions)`` [m].
+    """
+    d = snap.d
+    if d.size == 0:
+        z = np.zeros((0, 2, 3))
+        return z, np.zeros((0, 3), np.uint8), z, 0
+    li, oi = np.nonzero(d < influence)
+    dd = d[li, oi]
+    p_link = snap.p_link[li, oi]
+    u = snap.u[li, oi]
+    # The obstacle end of the segment: on its surface along u (its centre when penetrating).
+    p_obs = p_link - np.maximum(dd, 0.0)[:, None] * u
+    seg = np.stack([p_obs, p_link], axis=1)
+    speed = speed_of(dd)
+    length = np.clip(ESCAPE_ARROW_LENGTH * speed / max(s_ref, 1e-12), 0.005, 0.25)
+    arrows = np.stack([p_link, p_link + length[:, None] * u], axis=1)
+    return seg, distance_rgb(dd, influence), arrows, int((dd <= 0).sum())
+
+
+class _Arm:
+    """One drawn arm: the URDF meshes and the link capsules."""
+
+    def __init__(self, server: viser.ViserServer, robot: RobotModel, root: str, ghost: bool) -> None:
+        urdf = yourdfpy.URDF.load(
+            str(URDF_PATH), mesh_dir=str(Path(URDF_PATH).parent), build_collision_scene_graph=False
+        )
+        self.root = server.scene.add_frame(root, show_axes=False)
+        self.urdf = ViserUrdf(server, urdf, root_node_name=root, mesh_color_override=GHOST_RGBA if ghost else None)
+        self.robot = robot
+        self.data = robot.model.createData()  # this thread's own pin.Data
+        self.capsules = []
+        for seg in desc.LINK_SEGMENTS:
+            mesh = trimesh.creation.capsule(height=seg.length, radius=desc.CAPSULE_RADIUS, count=[12, 12])
+            self.capsules.append(
+                server.scene.add_mesh_simple(
+                    f"/capsules{'_ghost' if ghost else ''}/{seg.role}",
+                    mesh.vertices,
+                    mesh.faces,
+                    color=(120, 170, 255) if ghost else (60, 200, 230),
+                    opacity=0.3,
+                    visible=False,
+                )
+            )
+
+    def update(self, q: FloatArray, show_capsules: bool) -> None:
+        self.urdf.update_cfg(q)
+        if show_capsules:
+            pin.forwardKinematics(self.robot.model, self.data, q)
+            a, b = segment_endpoints(self.data, self.robot)
+            for k, h in enumerate(self.capsules):
+                h.position = 0.5 * (a[k] + b[k])
+                h.wxyz = wxyz_from_z(b[k] - a[k])
+        for h in self.capsules:
+            h.visible = show_capsules
+
+    def set_visible(self, visible: bool) -> None:
+        self.root.visible = visible
+
+
+class SceneView:
+    """Creates the scene once and sends per-frame updates.
+
+    Args:
+        server: The viser server.
+        robot: Loaded full model (for the capsules' forward kinematics).
+        on_obstacle_moved: Called ``(uid, centre)`` when the user drags an obstacle.
+        on_target_moved: Called with the new goal when the user drags the target.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        robot: RobotModel,
+        on_obstacle_moved: Callable[[int, tuple[float, float, float]], None],
+        on_target_moved: Callable[[tuple[float, float, float]], None],
+    ) -> None:
+        self.server = server
+        self.robot = robot
+        self._on_obstacle_moved = on_obstacle_moved
+        scene = server.scene
+        scene.configure_environment_map(None)  # the HDRI makes software rendering crawl
+        scene.configure_default_lights(True, cast_shadow=False)
+        scene.set_up_direction("+z")
+        scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, plane="xy")
+        self.arm = _Arm(server, robot, "/arm", ghost=False)
+        self.ghost = _Arm(server, robot, "/ghost", ghost=True)
+        self.ghost.set_visible(False)
+        self.path = scene.add_line_segments(
+            "/task/path", np.zeros((1, 2, 3)), (90, 90, 230), thickness=0.004, visible=False
+        )
+        self.desired = scene.add_icosphere("/task/desired", radius=0.012, color=(60, 60, 230))
+        self.target = scene.add_transform_controls(
+            "/task/target", scale=0.15, disable_rotations=True, visible=False, depth_test=False
+        )
+        scene.add_icosphere("/task/target/marker", radius=0.02, color=(60, 60, 230), opacity=0.6)
+
+        @self.target.on_update
+        def _(_: viser.TransformControlsEvent) -> None:
+            p = self.target.position
+            on_target_moved((float(p[0]), float(p[1]), float(p[2])))
+
+        self.segments = scene.add_line_segments(
+            "/pairs/segments", np.zeros((1, 2, 3)), (0, 0, 0), thickness=0.004, visible=False
+        )
+        self.arrows = scene.add_arrows(
+            "/pairs/escape",
+            np.zeros((1, 2, 3)),
+            (250, 200, 0),
+            shaft_radius=0.003,
+            head_radius=0.008,
+            head_length=0.015,
+            visible=False,
+        )
+        self.ghost_segments = scene.add_line_segments(
+            "/pairs/ghost_segments", np.zeros((1, 2, 3)), (0, 0, 0), thickness=0.002, visible=False
+        )
+        self._obstacle_nodes: dict[int, tuple[viser.TransformControlsHandle, viser.IcosphereHandle]] = {}
+        self._obstacle_radius: dict[int, float] = {}
+        self._colliding: dict[int, bool] = {}
+        self._task_key: object = None
+
+    # ------------------------------------------------------------------ obstacles
+    def sync_obstacles(self, items: list[tuple[int, Obstacle]]) -> None:
+        """Create, remove, move or resize obstacle nodes to match ``items`` ``[(uid, obstacle)]``."""
+        wanted = dict(items)
+        for uid in list(self._obstacle_nodes):
+            if uid not in wanted:
+                ctrl, _ = self._obstacle_nodes.pop(uid)
+                ctrl.remove()
+                self._obstacle_radius.pop(uid, None)
+                self._colliding.pop(uid, None)
+        for uid, ob in items:
+            if uid not in self._obstacle_nodes:
+                ctrl = self.server.scene.add_transform_controls(
+                    f"/obstacles/{uid}",
+                    scale=0.12,
+                    disable_rotations=True,
+                    depth_test=False,
+                    position=ob.centre,
+                )
+                sphere = self.server.scene.add_icosphere(
+                    f"/obstacles/{uid}/sphere",
+                    radius=max(ob.radius, POINT_OBSTACLE_DRAW_RADIUS),
+                    color=OBSTACLE_RGB,
+                    subdivisions=3,
+                )
+                ctrl.on_update(self._drag_callback(uid, ctrl))
+                self._obstacle_nodes[uid] = (ctrl, sphere)
+                self._obstacle_radius[uid] = ob.radius
+                self._colliding[uid] = False
+            else:
+                ctrl, sphere = self._obstacle_nodes[uid]
+                if not np.allclose(ctrl.position, ob.centre, atol=1e-9):
+                    ctrl.position = ob.centre
+                if self._obstacle_radius[uid] != ob.radius:
+                    sphere.radius = max(ob.radius, POINT_OBSTACLE_DRAW_RADIUS)
+                    self._obstacle_radius[uid] = ob.radius
+
+    def _drag_callback(self, uid: int, ctrl: viser.TransformControlsHandle) -> Callable[[object], None]:
+        def cb(_: object) -> None:
+            p = ctrl.position
+            self._on_obstacle_moved(uid, (float(p[0]), float(p[1]), float(p[2])))
+
+        return cb
+
+    # ------------------------------------------------------------------ per frame
+    def update(self, pub: Published, uids: list[int], show_capsules: bool, influence: float) -> None:
+        """Send one frame: arm poses, pairs, colours, task markers (one atomic message batch)."""
+        settings = pub.settings
+        ev = EscapeVelocity(v_m=settings.v_m, length_scale=settings.length_scale)
+        s_ref = float(ev.escape_speed(np.array([settings.match_distance]))[0])
+        main_obj = settings.objective()
+        with self.server.atomic():
+            self.arm.update(pub.main.q, show_capsules)
+            if pub.ghost is not None:
+                self.ghost.set_visible(True)
+                self.ghost.update(pub.ghost.q, show_capsules)
+            else:
+                self.ghost.set_visible(False)
+                for h in self.ghost.capsules:
+                    h.visible = False
+            seg, rgb, arrows, _ = pair_geometry(pub.main, influence, main_obj.escape_speed, s_ref)
+            self._set_segments(self.segments, seg, rgb)
+            if len(arrows):
+                self.arrows.points = arrows.astype(np.float32)
+                self.arrows.colors = np.tile(np.array([[250, 200, 0]], np.uint8), (len(arrows), 1))
+            self.arrows.visible = len(arrows) > 0
+            if pub.ghost is not None:
+                gseg, grgb, _, _ = pair_geometry(pub.ghost, influence, main_obj.escape_speed, s_ref)
+                self._set_segments(self.ghost_segments, gseg, grgb)
+            else:
+                self.ghost_segments.visible = False
+            self._colour_obstacles(pub, uids)
+            self.desired.position = pub.main.x_d
+            self._update_task(pub)
+
+    @staticmethod
+    def _set_segments(handle: viser.LineSegmentsHandle, seg: FloatArray, rgb: npt.NDArray[np.uint8]) -> None:
+        if len(seg):
+            handle.points = seg.astype(np.float32)
+            handle.colors = np.repeat(rgb[:, None, :], 2, axis=1)
+        handle.visible = len(seg) > 0
+
+    def _colour_obstacles(self, pub: Published, uids: list[int]) -> None:
+        d = pub.main.d
+        if pub.ghost is not None and pub.ghost.d.shape == d.shape:
+            d = np.minimum(d, pub.ghost.d)
+        if d.shape[1] != len(uids):
+            return  # obstacles changed after this snapshot; next frame
+        hit = (d <= 0.0).any(axis=0)
+        for j, uid in enumerate(uids):
+            node = self._obstacle_nodes.get(uid)
+            if node is None or self._colliding.get(uid) == bool(hit[j]):
+                continue
+            node[1].color = COLLISION_RGB if hit[j] else OBSTACLE_RGB
+            self._colliding[uid] = bool(hit[j])
+
+    def _update_task(self, pub: Published) -> None:
+        if pub.path != self._task_key:
+            self._task_key = pub.path
+            if pub.path is not None:
+                self.path.points = np.array([pub.path], np.float32)
+            self.path.visible = pub.path is not None
+        self.target.visible = pub.settings.task == "target"
+
+    def set_target(self, goal: tuple[float, float, float]) -> None:
+        self.target.position = goal

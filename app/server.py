@@ -1,0 +1,399 @@
+"""``lwa4-avoid serve``: the interactive viser server.
+
+One :class:`App` wires three things around the library: the simulation thread
+(:mod:`app.sim_thread`, which owns the simulations), the scene updater thread (which sends
+poses to the browser at ~30 Hz and plots at ~5 Hz) and the GUI callbacks (:mod:`app.gui`,
+which only publish new settings and obstacles). ``--headless-steps N`` runs the same
+simulation core N steps without a server and prints a JSON summary as its last line.
+
+Security: the server binds 127.0.0.1 unless ``--host`` says otherwise (the page has no
+authentication); exports are written only to ``--export-dir`` under server-made file names,
+and no page action reads or writes a path chosen by a client.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import signal
+import threading
+import time
+from dataclasses import fields, replace
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import viser
+
+from app.gui import Panel
+from app.scene import SceneView
+from app.sim_thread import Published, SimCore, SimThread
+from app.tasks import (
+    BASELINES,
+    MAX_GUI_OBSTACLES,
+    RANGES,
+    SCENES,
+    TASKS,
+    Obstacle,
+    ServeOptions,
+    Settings,
+    finite_tuple,
+)
+from robot import model as robot_model
+from robot.errors import InvalidParameter
+from robot.objectives import METHODS
+
+log = logging.getLogger("lwa4_avoid.server")
+
+FRAME_HZ = 30.0
+"""Scene updates per second sent to the browser."""
+PANEL_HZ = 5.0
+"""Status and plot updates per second."""
+VISER_CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
+
+
+class App:
+    """The running server: viser, the simulation thread and the scene updater.
+
+    Args:
+        options: Host, port, initial scene, export folder and settings.
+        robot: Loaded full model (loaded here if None).
+    """
+
+    def __init__(self, options: ServeOptions, robot: robot_model.RobotModel | None = None) -> None:
+        self.options = options
+        self.robot = robot or robot_model.load()
+        self.export_dir = Path(options.export_dir).resolve()
+        self._lock = threading.Lock()
+        self._settings = options.settings
+        self._next_uid = 1
+        self._obstacles: list[tuple[int, Obstacle]] = []
+        scene = SCENES[options.scene]
+        for ob in scene.obstacles:
+            self._obstacles.append((self._take_uid(), ob))
+        self.core = SimCore(self.robot, self._settings, self._obstacle_tuple())
+        self.sim = SimThread(self.core)
+        self.server = viser.ViserServer(host=options.host, port=options.port, label="lwa4-avoid", verbose=False)
+        self.server.initial_camera.position = (1.5, -1.3, 1.1)
+        self.server.initial_camera.look_at = (0.2, 0.0, 0.5)
+        self.view = SceneView(self.server, self.robot, self._obstacle_dragged, self._target_dragged)
+        self.view.sync_obstacles(self.obstacle_items())
+        self.panel = Panel(self.server, self, self._settings, options.scene)
+        self._stop = threading.Event()
+        self._recording: tuple[Any, float, float, viser.ClientHandle] | None = None
+        self._updater = threading.Thread(target=self._scene_loop, name="lwa4-scene", daemon=True)
+        self.frames_sent = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def start(self) -> App:
+        self.sim.start()
+        self._updater.start()
+        return self
+
+    def close(self, timeout: float = 1.0) -> bool:
+        """Stop the simulation thread, the updater and the server; True if all ended in time."""
+        t_end = time.perf_counter() + timeout
+        self._stop.set()
+        ok = self.sim.stop(timeout=max(t_end - time.perf_counter(), 0.05))
+        if self._updater.is_alive():
+            self._updater.join(max(t_end - time.perf_counter(), 0.05))
+            ok = ok and not self._updater.is_alive()
+        stopper = threading.Thread(target=self.server.stop, daemon=True)
+        stopper.start()
+        stopper.join(max(t_end - time.perf_counter(), 0.05))
+        return ok
+
+    # ------------------------------------------------------------------ settings (GUI threads)
+    @property
+    def settings(self) -> Settings:
+        return self._settings
+
+    def change(self, **changes: Any) -> str | None:
+        """Validate and publish new settings; a refused value puts the panel back."""
+        with self._lock:
+            try:
+                new = replace(self._settings, **changes)
+            except (InvalidParameter, TypeError, ValueError) as exc:
+                refused: str | None = str(exc)
+                new = self._settings
+            else:
+                refused = None
+                self._settings = new
+        if refused is not None:
+            self.panel.show_settings(new)
+            return refused
+        self.sim.set_settings(new)
+        return None
+
+    def restore_defaults(self) -> None:
+        scene_task = SCENES[self.options.scene].task
+        with self._lock:
+            self._settings = replace(Settings(), task=scene_task)
+            new = self._settings
+        self.sim.set_settings(new)
+        self.panel.show_settings(new)
+        self.panel.say(None)
+
+    def pause(self, paused: bool) -> None:
+        (self.sim.pause if paused else self.sim.resume)()
+
+    def step(self) -> None:
+        self.sim.pause()
+        self.sim.step(10)
+
+    def reset(self) -> None:
+        self.sim.reset()
+        self.sim.resume()
+
+    # ------------------------------------------------------------------ obstacles (GUI threads)
+    def _take_uid(self) -> int:
+        uid = self._next_uid
+        self._next_uid += 1
+        return uid
+
+    def _obstacle_tuple(self) -> tuple[Obstacle, ...]:
+        return tuple(ob for _, ob in self._obstacles)
+
+    def obstacle_items(self) -> list[tuple[int, Obstacle]]:
+        with self._lock:
+            return list(self._obstacles)
+
+    def _publish_obstacles(self) -> None:
+        with self._lock:
+            obs = self._obstacle_tuple()
+            items = list(self._obstacles)
+        self.sim.set_obstacles(obs)
+        self.view.sync_obstacles(items)
+
+    def add_obstacle(self) -> int | None:
+        with self._lock:
+            if len(self._obstacles) >= MAX_GUI_OBSTACLES:
+                return None
+            uid = self._take_uid()
+            # In front of the arm, offset so that new ones do not stack exactly.
+            k = len(self._obstacles)
+            self._obstacles.append((uid, Obstacle((0.3, -0.25 + 0.05 * (k % 10), 0.5), 0.05)))
+        self._publish_obstacles()
+        return uid
+
+    def remove_obstacle(self, uid: int) -> None:
+        with self._lock:
+            self._obstacles = [(u, o) for u, o in self._obstacles if u != uid]
+        self._publish_obstacles()
+
+    def edit_obstacle(self, uid: int, centre: tuple[float, float, float], radius: float) -> str | None:
+        try:
+            ob = Obstacle(finite_tuple(centre), float(radius))
+        except InvalidParameter as exc:
+            return str(exc)
+        with self._lock:
+            self._obstacles = [(u, ob if u == uid else o) for u, o in self._obstacles]
+        self._publish_obstacles()
+        return None
+
+    def _obstacle_dragged(self, uid: int, centre: tuple[float, float, float]) -> None:
+        with self._lock:
+            old = dict(self._obstacles).get(uid)
+        if old is None:
+            return
+        try:
+            ob = Obstacle(finite_tuple(centre), old.radius)
+        except InvalidParameter as exc:
+            self.panel.say(str(exc))
+            return
+        with self._lock:
+            self._obstacles = [(u, ob if u == uid else o) for u, o in self._obstacles]
+            obs = self._obstacle_tuple()
+        self.sim.set_obstacles(obs)
+        self.panel.obstacle_moved(uid, ob)
+
+    def _target_dragged(self, goal: tuple[float, float, float]) -> None:
+        try:
+            self.sim.set_goal(finite_tuple(goal))
+        except InvalidParameter as exc:
+            self.panel.say(str(exc))
+
+    def load_scene(self, name: str) -> None:
+        scene = SCENES[name]
+        with self._lock:
+            self._obstacles = [(self._take_uid(), ob) for ob in scene.obstacles]
+        self._publish_obstacles()
+        self.panel.sync_obstacles(self.obstacle_items())
+        self.change(task=scene.task)
+        self.panel.show_settings(self._settings)
+
+    # ------------------------------------------------------------------ export (GUI threads)
+    def _stamp(self) -> str:
+        return datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+
+    def export_csv(self) -> Path:
+        """Write the run's time series to the export folder; returns the file."""
+        self.export_dir.mkdir(parents=True, exist_ok=True)
+        path = self.export_dir / f"lwa4-run-{self._stamp()}.csv"
+        path.write_text(self.core.history.to_csv())
+        return path
+
+    def download_csv(self, client: viser.ClientHandle) -> None:
+        path = self.export_csv()
+        client.send_file_download(path.name, path.read_bytes())
+        self.panel.export_note.content = f"CSV written to `{path}`"
+
+    def record(self, seconds: float, client: viser.ClientHandle) -> None:
+        """Record ``seconds`` of the scene into a ``.viser`` file that plays without the server."""
+        if self._recording is not None:
+            self.panel.say("a recording is already running")
+            return
+        serializer = self.server.get_scene_serializer()
+        now = time.perf_counter()
+        self._recording = (serializer, now + seconds, now, client)
+        self.panel.export_note.content = f"recording {seconds:.0f} s..."
+
+    def _finish_recording(self) -> Path:
+        assert self._recording is not None
+        serializer, _, _, client = self._recording
+        self._recording = None
+        self.export_dir.mkdir(parents=True, exist_ok=True)
+        path = self.export_dir / f"lwa4-scene-{self._stamp()}.viser"
+        path.write_bytes(serializer.serialize())
+        player = self.export_dir / "index.html"
+        if not player.exists():
+            shutil.copyfile(VISER_CLIENT, player)
+        self.panel.export_note.content = (
+            f"Recording written to `{path}`. Play it without this server: "
+            f"`python -m http.server -d {self.export_dir}` and open "
+            f"`http://localhost:8000/?playbackPath={path.name}`."
+        )
+        try:
+            client.send_file_download(path.name, path.read_bytes())
+        except Exception:  # the client may have left; the file is on disk
+            log.info("recording client gone; file kept at %s", path)
+        return path
+
+    # ------------------------------------------------------------------ scene updater thread
+    def _scene_loop(self) -> None:
+        period = 1.0 / FRAME_HZ
+        panel_every = max(round(FRAME_HZ / PANEL_HZ), 1)
+        last_pub: Published | None = None
+        n = 0
+        t_prev = time.perf_counter()
+        while not self._stop.wait(max(period - (time.perf_counter() - t_prev), 0.0)):
+            t_now = time.perf_counter()
+            try:
+                pub = self.sim.latest
+                rec = self._recording
+                if rec is not None:
+                    rec[0].insert_sleep(t_now - t_prev)
+                t_prev = t_now
+                if pub is not last_pub:
+                    uids = [u for u, _ in self.obstacle_items()]
+                    self.view.update(pub, uids, bool(self.panel.show_capsules.value), float(self.panel.influence.value))
+                    last_pub = pub
+                    self.frames_sent += 1
+                if n % panel_every == 0:
+                    self.panel.update_status(pub)
+                    self.panel.plots.update(self.core.history, pub.ghost is not None)
+                if rec is not None and t_now >= rec[1]:
+                    self._finish_recording()
+                n += 1
+            except Exception:  # keep drawing; the failure is logged
+                log.exception("scene update failed")
+                t_prev = time.perf_counter()
+
+
+# ---------------------------------------------------------------------------- CLI
+_CLI_FLAGS = {
+    "v_m": "--v-m",
+    "length_scale": "--lambda",
+    "match_distance": "--match-distance",
+    "kp": "--kp",
+    "kv": "--kv",
+    "kn": "--kn",
+    "damping": "--damping",
+    "task_speed": "--task-speed",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``lwa4-avoid serve``."""
+    d = Settings()
+    parser.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 = any free port)")
+    parser.add_argument("--scene", choices=sorted(SCENES), default="paper-6.2", help="initial preset scene")
+    parser.add_argument("--method", choices=tuple(METHODS), default=d.method, help="objective of the main arm")
+    parser.add_argument(
+        "--compare", choices=("off", *BASELINES), default=d.compare, help="baseline run by the ghost arm"
+    )
+    parser.add_argument("--task", choices=TASKS, default=None, help="task (default: the scene's)")
+    parser.add_argument("--compensation", choices=("gravity", "full"), default=d.compensation, help="N of Eq. (11)")
+    for name, flag in _CLI_FLAGS.items():
+        lo, hi, unit = RANGES[name]
+        parser.add_argument(
+            flag,
+            dest=name,
+            type=float,
+            default=getattr(d, name),
+            help=f"[{unit}] in [{lo:g}, {hi:g}] (default {getattr(d, name):g})",
+        )
+    parser.add_argument(
+        "--headless-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run N steps without a browser, print a JSON summary as the last line and exit",
+    )
+    parser.add_argument("--export-dir", default="out/exports", help="the only folder exports are written to")
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+
+def options_from_args(args: argparse.Namespace) -> ServeOptions:
+    """Validated options (raises :class:`InvalidParameter` naming the bad parameter)."""
+    scene = SCENES.get(args.scene)
+    if scene is None:
+        raise InvalidParameter(f"scene must be one of {sorted(SCENES)}, got {args.scene!r}")
+    values = {f.name: getattr(args, f.name) for f in fields(Settings) if hasattr(args, f.name)}
+    values["task"] = args.task or scene.task
+    settings = Settings(**values)
+    return ServeOptions(host=args.host, port=args.port, scene=args.scene, export_dir=args.export_dir, settings=settings)
+
+
+def run_headless(options: ServeOptions, steps: int) -> dict[str, Any]:
+    """The CI mode: the server's simulation core, ``steps`` steps as fast as possible."""
+    if steps < 0:
+        raise InvalidParameter(f"--headless-steps must be >= 0, got {steps}")
+    core = SimCore(robot_model.load(), options.settings, SCENES[options.scene].obstacles)
+    t0 = time.perf_counter()
+    core.run_steps(steps)
+    return core.summary(time.perf_counter() - t0) | {"scene": options.scene}
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=getattr(logging, args.log_level), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    options = options_from_args(args)
+    if args.headless_steps is not None:
+        summary = run_headless(options, args.headless_steps)
+        print(json.dumps(summary), flush=True)
+        return 0
+    app = App(options).start()
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    print(f"lwa4-avoid: serving http://{options.host}:{app.port} (Ctrl+C to stop)", flush=True)
+    try:
+        while not stop.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        pass
+    t0 = time.perf_counter()
+    ok = app.close(timeout=1.0)
+    print(f"lwa4-avoid: stopped in {time.perf_counter() - t0:.2f} s", flush=True)
+    return 0 if ok else 1
