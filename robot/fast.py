@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from robot.distances import COINCIDENT_EPS
+from robot.distances import COINCIDENT_EPS, PairDistances
 from robot.objectives import EscapeVelocity, MinDistance, Objective, ReciprocalDistance, SquaredDistance
 
 if TYPE_CHECKING:
@@ -578,6 +578,8 @@ class FastStep:
             tau=self.tau, qdd_des=self.qdd, e=self.e, e_N=self.e_N, lambda2=0.0, sigma_min=float("nan")
         )
         self.supported = False
+        self.pairs_buf: FloatArray | None = None
+        self.pairs: PairDistances | None = None
 
     # ------------------------------------------------------------ caches
     def _set_params(self, p: SimParams) -> None:
@@ -598,14 +600,12 @@ class FastStep:
         self.dt = float(p.dt)
 
     def _set_obstacles(self, sim: Simulation) -> None:
-        from robot.distances import PairDistances
-
         obs = sim.obstacles
         self._obstacles = obs
         self.centres = np.ascontiguousarray(obs.centres, dtype=float).reshape(-1, 3)
         self.radii = np.ascontiguousarray(obs.radii, dtype=float).reshape(-1)
         n = len(self.radii)
-        if getattr(self, "pairs_buf", None) is None or self.pairs_buf.shape[1] != n:
+        if self.pairs_buf is None or self.pairs_buf.shape[1] != n:
             self.pairs_buf = np.zeros((self.n_links, n, 7))
             buf = self.pairs_buf
             self.pairs = PairDistances(d=buf[..., 0], p_link=buf[..., 1:4], u=buf[..., 4:7])

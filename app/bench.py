@@ -1,0 +1,345 @@
+"""``lwa4-avoid bench``: time one control step against the raw Pinocchio/coal kernel floor.
+
+For 1, 10 and 100 sphere obstacles (seeded, in the arm's workspace, clear of the arm at q0)
+and for each objective function, the benchmark times ``Simulation.step()`` -- everything the
+server's loop does per arm and step: controller, plant, checks and the recorder row -- on
+the paper's straight-line task run back and forth. Interleaved with every timed step, at the
+same state, it times the *kernel floor*: the C++ calls one step cannot avoid, back to back
+(``computeJointJacobiansTimeVariation``, the tool frame's Jacobian and its time variation,
+``crba``, gravity, ``aba``, and every link-obstacle distance through ``pin.computeDistances``).
+
+Figures: median and 90th percentile of the step [us], median of the floor [us], their ratio
+and the real-time factor at 1 kHz (``1 ms / median step``; for two arms, the compare mode of
+the server, both arms' steps together). It also times ``Simulation.run`` of the paper's
+section 6.2 run (the core of ``lwa4-avoid run benchmark``) and, with ``--cold-start``, the
+first step of a fresh process with an empty and with a warm compilation cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from robot import description as desc
+from robot import fast
+from robot import model as robot_model
+from robot.distances import CoalDistances, capsule_sphere, segment_endpoints
+from robot.errors import InvalidParameter, SimulationDiverged
+from robot.objectives import METHODS, EscapeVelocity, MinDistance, Objective, ReciprocalDistance, SquaredDistance
+from robot.sim import Obstacles, SimParams, Simulation
+from robot.trajectory import Line
+
+FloatArray = npt.NDArray[np.float64]
+
+WORKSPACE_LO = (-0.7, -0.7, 0.0)
+"""Lower corner of the box obstacles are drawn in [m]."""
+WORKSPACE_HI = (0.7, 0.7, 1.2)
+"""Upper corner of the box obstacles are drawn in [m]."""
+MAX_RADIUS = 0.05
+"""Obstacle radii are drawn in [0, MAX_RADIUS] [m]."""
+START_CLEARANCE = 0.1
+"""Smallest distance of a drawn obstacle to every link at q0 [m]."""
+MATCH_DISTANCE = 0.1
+"""Distance at which the baselines ask for the escape velocity's speed [m] (as the server)."""
+ESCAPE_LENGTH_SCALE = 0.1
+"""Decay length of the escape velocity in the benchmark scenes [m]."""
+DEFAULT_OBSTACLES = (1, 10, 100)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One benchmark case: obstacle count, objective(s) and number of arms."""
+
+    obstacles: int
+    objective: str
+    arms: int
+
+
+def bench_obstacles(robot: robot_model.RobotModel, n: int, seed: int) -> Obstacles:
+    """``n`` seeded spheres in the workspace box, each at least START_CLEARANCE from the arm at q0."""
+    rng = np.random.default_rng(seed)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot_model.q0_of(robot))
+    a, b = segment_endpoints(data, robot)
+    centres: list[FloatArray] = []
+    radii: list[float] = []
+    while len(centres) < n:
+        c = rng.uniform(WORKSPACE_LO, WORKSPACE_HI, (64, 3))
+        r = rng.uniform(0.0, MAX_RADIUS, 64)
+        d = capsule_sphere(a, b, desc.CAPSULE_RADIUS, c, r).d.min(axis=0)
+        for k in np.nonzero(d >= START_CLEARANCE)[0][: n - len(centres)]:
+            centres.append(c[k])
+            radii.append(float(r[k]))
+    return Obstacles.of(np.array(centres).reshape(-1, 3), radii)
+
+
+def bench_objective(name: str, n_obstacles: int) -> Objective:
+    """The objective ``name`` with gains that keep the loop stable with ``n_obstacles``.
+
+    The escape velocity uses ``v_m = 20 m/s`` (paper, 6.2) and a 0.1 m decay length; the
+    baselines are scaled to ask for the same speed at MATCH_DISTANCE (the server's rule).
+    Beyond 10 obstacles every gain is scaled by ``10 / n`` so that the summed demand stays
+    bounded. The gains change no timing: every pair costs the same.
+    """
+    f = min(1.0, 10.0 / max(n_obstacles, 1))
+    ev = EscapeVelocity(v_m=20.0 * f, length_scale=ESCAPE_LENGTH_SCALE)
+    s = float(ev.escape_speed(np.array(MATCH_DISTANCE)))
+    if name == EscapeVelocity.name:
+        return ev
+    if name == ReciprocalDistance.name:
+        return ReciprocalDistance(gain=s * MATCH_DISTANCE**2)
+    if name == MinDistance.name:
+        return MinDistance(gain=s)
+    if name == SquaredDistance.name:
+        return SquaredDistance(gain=s / (2.0 * MATCH_DISTANCE))
+    raise InvalidParameter(f"objective must be one of {sorted(METHODS)}, got {name!r}")
+
+
+def _line_sim(robot: robot_model.RobotModel, objective: Objective, obstacles: Obstacles, use_jit: bool) -> Simulation:
+    sim = Simulation(robot, SimParams(objective=objective), obstacles, record_capacity=20000, use_jit=use_jit)
+    sim.trajectory = Line(tuple(sim.trajectory.point), loop=True)  # type: ignore[attr-defined]
+    return sim
+
+
+class KernelFloor:
+    """The C++ calls of one step, back to back, on a private ``pin.Data`` and geometry data."""
+
+    def __init__(self, robot: robot_model.RobotModel, obstacles: Obstacles) -> None:
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.frame = robot.tool_frame_id
+        self.coal = CoalDistances(robot, obstacles.centres, obstacles.radii)
+
+    def __call__(self, q: FloatArray, v: FloatArray, tau: FloatArray) -> None:
+        m, d, f = self.model, self.data, self.frame
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pin.computeJointJacobiansTimeVariation(m, d, q, v)
+        pin.updateFramePlacement(m, d, f)
+        pin.getFrameJacobian(m, d, f, rf)
+        pin.getFrameJacobianTimeVariation(m, d, f, rf)
+        pin.crba(m, d, q)
+        pin.computeGeneralizedGravity(m, d, q)
+        pin.aba(m, d, q, v, tau)
+        pin.computeDistances(m, d, self.coal.geom_model, self.coal.geom_data, q)
+
+
+def time_case(
+    robot: robot_model.RobotModel, case: Case, steps: int, warmup: int, seed: int, use_jit: bool
+) -> dict[str, float | int | str]:
+    """Warm up, then time ``steps`` steps and as many kernel floors, interleaved."""
+    obstacles = bench_obstacles(robot, case.obstacles, seed)
+    names = case.objective.split("+")
+    sims = [_line_sim(robot, bench_objective(n, case.obstacles), obstacles, use_jit) for n in names]
+    floors = [KernelFloor(robot, obstacles) for _ in sims]
+    resets = 0
+
+    def step_all() -> None:
+        nonlocal resets
+        for sim in sims:
+            try:
+                sim.step()
+            except SimulationDiverged:
+                sim.reset()
+                resets += 1
+
+    for _ in range(warmup):
+        step_all()
+        for sim, floor in zip(sims, floors, strict=True):
+            floor(sim.q, sim.v, sim.v)
+    step_ns = np.empty(steps)
+    floor_ns = np.empty(steps)
+    clock = time.perf_counter_ns
+    for i in range(steps):
+        t0 = clock()
+        step_all()
+        t1 = clock()
+        for sim, floor in zip(sims, floors, strict=True):
+            floor(sim.q, sim.v, sim.v)
+        t2 = clock()
+        step_ns[i] = t1 - t0
+        floor_ns[i] = t2 - t1
+    step_med = float(np.median(step_ns)) / 1000.0
+    floor_med = float(np.median(floor_ns)) / 1000.0
+    dt_us = sims[0].params.dt * 1e6
+    return {
+        "obstacles": case.obstacles,
+        "objective": case.objective,
+        "arms": case.arms,
+        "step_us_median": round(step_med, 2),
+        "step_us_p90": round(float(np.percentile(step_ns, 90)) / 1000.0, 2),
+        "floor_us_median": round(floor_med, 2),
+        "ratio": round(step_med / floor_med, 2),
+        "realtime_factor": round(dt_us / step_med, 1),
+        "steps": steps,
+        "diverged_resets": resets,
+        "jit": bool(sims[0].use_jit),
+    }
+
+
+def paper_run(robot: robot_model.RobotModel, use_jit: bool) -> dict[str, float | bool]:
+    """Wall time of ``Simulation.run`` for section 6.2 (the core of ``run benchmark``)."""
+    t0 = time.perf_counter()
+    sim = Simulation(robot, SimParams(), Obstacles.of([[0.0, -0.06, 0.6]]), use_jit=use_jit)
+    sim.trajectory = Line(tuple(sim.trajectory.point))  # type: ignore[attr-defined]
+    t1 = time.perf_counter()
+    duration = sim.trajectory.duration + 2.0  # type: ignore[attr-defined]
+    sim.run(duration)
+    t2 = time.perf_counter()
+    err_mm = sim.recorder.view("error") * 1000.0
+    return {
+        "sim_s": round(duration, 3),
+        "steps": sim.steps,
+        "run_wall_s": round(t2 - t1, 3),
+        "setup_wall_s": round(t1 - t0, 3),
+        "max_error_mm": round(float(err_mm.max()), 4),
+        "jit": bool(sim.use_jit),
+    }
+
+
+COLD_START_SNIPPET = """
+import time
+t0 = time.perf_counter()
+from robot import model as rm
+from robot.sim import Obstacles, Simulation
+sim = Simulation(rm.load(), obstacles=Obstacles.of([[0.0, -0.06, 0.6]]))
+t1 = time.perf_counter()
+sim.step()
+print(time.perf_counter() - t1, t1 - t0, sim.use_jit)
+"""
+
+
+def cold_start() -> dict[str, float]:
+    """First step of a fresh process, with an empty and then a warm compilation cache [s]."""
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env.pop("LWA4_NO_JIT", None)
+        for label in ("empty_cache", "warm_cache"):
+            res = subprocess.run(
+                [sys.executable, "-c", COLD_START_SNIPPET], env=env, capture_output=True, text=True, check=True
+            )
+            first_step, imports, _ = res.stdout.split()
+            out[f"first_step_s_{label}"] = round(float(first_step), 3)
+            out[f"import_and_load_s_{label}"] = round(float(imports), 3)
+    return out
+
+
+def machine() -> dict[str, object]:
+    """What the figures were measured on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pinocchio": pin.__version__,
+        "numba": numba.__version__,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def cases_for(obstacle_counts: Sequence[int], objectives: Sequence[str], arms: Sequence[int]) -> list[Case]:
+    """One-arm cases for every objective; two-arm cases pair the escape velocity with each baseline."""
+    out = []
+    for n in obstacle_counts:
+        if 1 in arms:
+            out += [Case(n, name, 1) for name in objectives]
+        if 2 in arms:
+            base = [name for name in objectives if name != EscapeVelocity.name] or [ReciprocalDistance.name]
+            out += [Case(n, f"{EscapeVelocity.name}+{name}", 2) for name in base]
+    return out
+
+
+def format_table(rows: list[dict[str, float | int | str]]) -> str:
+    head = (
+        f"{'obst':>4}  {'objective':<33} {'arms':>4}  {'step med':>8}  {'step p90':>8}  "
+        f"{'floor':>7}  {'ratio':>5}  {'RT @1kHz':>8}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['obstacles']:>4}  {r['objective']!s:<33} {r['arms']:>4}  {r['step_us_median']:>8.1f}  "
+            f"{r['step_us_p90']:>8.1f}  {r['floor_us_median']:>7.1f}  {r['ratio']:>5.2f}  {r['realtime_factor']:>8.1f}"
+            + (f"   ({r['diverged_resets']} resets)" if r["diverged_resets"] else "")
+        )
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--steps", type=int, default=5000, help="timed steps per case (default 5000)")
+    parser.add_argument("--warmup", type=int, default=500, help="untimed steps first (default 500)")
+    parser.add_argument(
+        "--obstacles", type=int, nargs="+", default=list(DEFAULT_OBSTACLES), help="obstacle counts (default 1 10 100)"
+    )
+    parser.add_argument(
+        "--objectives", nargs="+", choices=sorted(METHODS), default=list(METHODS), help="objectives (default all)"
+    )
+    parser.add_argument("--arms", type=int, nargs="+", choices=(1, 2), default=[1, 2], help="1 and/or 2 (compare mode)")
+    parser.add_argument("--seed", type=int, default=0, help="obstacle placement seed")
+    parser.add_argument("--numpy", action="store_true", help="time the numpy path (as LWA4_NO_JIT=1)")
+    parser.add_argument("--no-paper-run", action="store_true", help="skip timing the section 6.2 run")
+    parser.add_argument("--cold-start", action="store_true", help="also time a fresh process's first step")
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the figures as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.steps < 10 or args.warmup < 0:
+        raise InvalidParameter(f"--steps must be >= 10 and --warmup >= 0, got {args.steps}, {args.warmup}")
+    if any(not 0 <= n <= 200 for n in args.obstacles):
+        raise InvalidParameter(f"--obstacles must be in [0, 200], got {args.obstacles}")
+    use_jit = fast.jit_requested() and not args.numpy
+    robot = robot_model.load()
+    info = machine()
+    print(f"machine: {info['cpu']}, {info['cores']} cores, load {info['load_average']}")
+    print(f"path: {'compiled (numba)' if use_jit else 'numpy'}; {args.steps} timed steps per case after {args.warmup}")
+    rows = []
+    progress: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    for case in cases_for(args.obstacles, args.objectives, args.arms):
+        progress(f"  {case.obstacles} obstacles, {case.objective}, {case.arms} arm(s) ...")
+        rows.append(time_case(robot, case, args.steps, args.warmup, args.seed, use_jit))
+    print(format_table(rows))
+    result: dict[str, object] = {"machine": info, "cases": rows}
+    if not args.no_paper_run:
+        run = paper_run(robot, use_jit)
+        result["paper_6_2_run"] = run
+        print(
+            f"section 6.2 run: {run['sim_s']} s simulated ({run['steps']} steps) in {run['run_wall_s']} s wall "
+            f"(+{run['setup_wall_s']} s set-up), max tracking error {run['max_error_mm']} mm"
+        )
+    if args.cold_start:
+        cs = cold_start()
+        result["cold_start"] = cs
+        print(
+            f"fresh process, first step: {cs['first_step_s_empty_cache']} s with an empty compilation cache, "
+            f"{cs['first_step_s_warm_cache']} s with a warm one"
+        )
+    info["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0 if all(math.isfinite(float(r["step_us_median"])) for r in rows) else 1
