@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
 ``main(args) -> int``; this file only wires them. Bad parameters end with a clear message
-and exit status 2, never a traceback.
+and exit status 2, a diverged simulation with its message and status 1, Ctrl+C with status
+130: never a traceback.
 """
 
 from __future__ import annotations
@@ -12,12 +13,13 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from robot.errors import InvalidParameter
+from robot.errors import InvalidParameter, SimulationDiverged
 
 SUBCOMMANDS = {
     "serve": ("app.server", "interactive viser server (http://127.0.0.1:8080)"),
     "run": ("app.experiments", "run one of the paper's experiments headless"),
     "bench": ("app.bench", "time one control step against the raw Pinocchio/coal kernel floor"),
+    "soak": ("app.soak", "long run under a seeded random walk of obstacles: NaN, memory, buffer and error checks"),
 }
 
 
@@ -51,6 +53,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(run(args) or 0)
     except InvalidParameter as exc:
         parser.exit(2, f"lwa4-avoid {args.command}: error: {exc}\n")
+    except SimulationDiverged as exc:
+        parser.exit(1, f"lwa4-avoid {args.command}: simulation diverged: {exc}\n")
+    except KeyboardInterrupt:
+        parser.exit(130, f"lwa4-avoid {args.command}: interrupted\n")
     return 0
 
 

@@ -1,0 +1,122 @@
+"""Reduced soak (CI): the simulation core under a seeded random walk of obstacles.
+
+The full-length run is ``python -m app.soak --minutes 30`` (see docs/LIMITS.md).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from app import soak
+from robot.errors import InvalidParameter
+
+
+def test_random_walk_is_seeded_bounded_and_smooth() -> None:
+    a = soak.RandomWalk(np.random.default_rng(5), 4, speed=0.2)
+    b = soak.RandomWalk(np.random.default_rng(5), 4, speed=0.2)
+    dt, speeds = 1 / 30, []
+    for _ in range(3000):  # 100 s
+        p_old = a.p.copy()
+        a.advance(dt)
+        b.advance(dt)
+        speeds.append(np.linalg.norm(a.p - p_old, axis=1) / dt)
+        assert (a.p >= soak.WORKSPACE_LOW).all() and (a.p <= soak.WORKSPACE_HIGH).all()
+    np.testing.assert_array_equal(a.p, b.p)  # same seed, same walk
+    rms = math.sqrt(float(np.mean(np.square(speeds))))
+    assert 0.15 < rms < 0.25  # the requested RMS speed, 0.2 m/s
+    a.resize(1)
+    assert a.p.shape == (1, 3) and a.r.shape == (1,)
+    a.resize(6)
+    assert a.p.shape == (6, 3) and (a.r <= soak.MAX_RADIUS).all()
+
+
+def test_reduced_soak_passes_every_check() -> None:
+    # 40 simulated seconds, obstacle count changed every 8 s, memory baseline after 10 s.
+    p = soak.SoakParams(minutes=40 / 60, obstacles=4, churn_s=8.0, warmup_s=10.0, seed=1)
+    r = soak.run_soak(p)
+    assert r.passed, r.failures
+    assert r.steps == 40_000 and r.checks == 40
+    assert r.obstacle_count_changes == 4 and r.obstacle_updates == 40_000 // 33
+    assert not r.nonfinite and not r.buffer_growth and not r.divergences
+    assert r.max_error_mm < 10.0
+    assert r.rss_peak_growth_mb < 8.0
+    assert r.collisions >= 1  # the walk does cross the links, so the contact path is exercised
+    assert r.min_clearance_mm < 0.0
+
+
+def test_reduced_soak_python_heap_is_bounded() -> None:
+    # tracemalloc counts every Python and numpy allocation still alive after the warm-up.
+    p = soak.SoakParams(minutes=8 / 60, obstacles=3, churn_s=2.0, warmup_s=3.0, trace=True, seed=4)
+    r = soak.run_soak(p)
+    assert r.passed, r.failures
+    assert 0.0 <= r.heap_peak_growth_mb < 0.5  # [MB]
+
+
+def test_soak_detects_what_it_checks(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The verdict is not constant: a tight error bound and a divergence fail it.
+    r = soak.run_soak(soak.SoakParams(minutes=3 / 60, warmup_s=1.0, max_error_mm=1e-6))
+    assert not r.passed and any("tip error" in f for f in r.failures)
+    real_step = soak._LibraryCore.step
+    calls = {"n": 0}
+
+    def flaky(self: soak._LibraryCore) -> None:
+        calls["n"] += 1
+        if calls["n"] == 500:
+            from robot.errors import SimulationDiverged
+
+            raise SimulationDiverged("injected")
+        real_step(self)
+
+    monkeypatch.setattr(soak._LibraryCore, "step", flaky)
+    r = soak.run_soak(soak.SoakParams(minutes=2 / 60, warmup_s=1.0))
+    assert r.divergences == ["step 500: injected"]
+    assert not r.passed and "1 divergences (allowed 0)" in r.failures[0]
+    assert r.steps == 2000  # it reset and carried on
+
+
+def test_soak_server_core_if_present() -> None:
+    pytest.importorskip("app.sim_thread", reason="the server's stepping core is not in this build")
+    r = soak.run_soak(soak.SoakParams(minutes=15 / 60, core="server", warmup_s=5.0, churn_s=4.0, seed=2))
+    assert r.passed, r.failures
+    assert r.checks == 15 and r.max_error_mm < 10.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"minutes": math.nan}, r"^minutes must be finite and in \(0, 1440\] min"),
+        ({"minutes": 0.0}, r"^minutes must be in \(0, 1440\] min"),
+        ({"obstacles": 0}, r"^obstacles must be in \[1, 24\]"),
+        ({"walk_speed": -1.0}, r"^walk_speed must be in \[0, 5\] m/s"),
+        ({"update_hz": math.inf}, r"^update_hz must be finite"),
+        ({"core": "gpu"}, "core must be 'library' or 'server'"),
+        ({"minutes": 0.1, "warmup_s": 10.0}, "warmup_s must be shorter than the run"),
+    ],
+)
+def test_soak_parameters_are_validated(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(InvalidParameter, match=match):
+        soak.SoakParams(**kwargs)  # type: ignore[arg-type]
+
+
+def test_soak_command_line() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "app.soak", "--minutes", "0.05", "--warmup-s", "1", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["passed"] is True and summary["steps"] == 3000
+    bad = subprocess.run(
+        [sys.executable, "-m", "app.soak", "--minutes", "nan"], capture_output=True, text=True, timeout=60
+    )
+    assert bad.returncode == 2
+    assert "minutes must be finite and in (0, 1440] min, got nan" in bad.stderr
+    assert "Traceback" not in bad.stderr
