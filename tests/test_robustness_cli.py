@@ -124,6 +124,7 @@ def test_bench_refuses_malformed_arguments(args: list[str], capsys: pytest.Captu
 @pytest.mark.skipif(not HAVE_BENCH, reason="app.bench (lwa4-avoid bench) is not in this build")
 @pytest.mark.xfail(
     strict=True,
+    raises=ValueError,
     reason="app.bench passes --seed to np.random.default_rng unchecked: a negative seed ends in a "
     "ValueError traceback instead of an InvalidParameter naming --seed",
 )
