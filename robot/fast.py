@@ -113,27 +113,49 @@ def _escape_speed(code: int, a: float, b: float, d: float) -> float:
 
 @_jit
 def _min_eig_sym(A: FloatArray, m: int) -> float:
-    """Smallest eigenvalue of a symmetric ``(m, m)`` matrix, m <= 3, in closed form."""
+    """Smallest eigenvalue of a symmetric positive semi-definite ``(m, m)`` matrix, m <= 3.
+
+    m = 2: ``det / lambda_max`` (no cancellation). m = 3: the trigonometric solution of the
+    characteristic cubic as a start just below the root, then Newton on ``det(A - x I)``,
+    which converges monotonically from the left; accurate to ~eps ||A||, like LAPACK.
+    """
     if m == 1:
         return A[0, 0]
     if m == 2:
         h = 0.5 * (A[0, 0] - A[1, 1])
-        return 0.5 * (A[0, 0] + A[1, 1]) - math.sqrt(h * h + A[0, 1] * A[0, 1])
-    # Trigonometric solution of the characteristic cubic.
-    p1 = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+        s = math.sqrt(h * h + A[0, 1] * A[0, 1])
+        mean = 0.5 * (A[0, 0] + A[1, 1])
+        if mean + s <= 0.0:
+            return mean - s
+        return (A[0, 0] * A[1, 1] - A[0, 1] * A[0, 1]) / (mean + s)
+    a01, a02, a12 = A[0, 1], A[0, 2], A[1, 2]
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
     q = (A[0, 0] + A[1, 1] + A[2, 2]) / 3.0
     a0, a1, a2 = A[0, 0] - q, A[1, 1] - q, A[2, 2] - q
     p2 = a0 * a0 + a1 * a1 + a2 * a2 + 2.0 * p1
     if p2 <= 0.0:
         return q
     p = math.sqrt(p2 / 6.0)
-    # det((A - q I) / p) / 2
     b00, b11, b22 = a0 / p, a1 / p, a2 / p
-    b01, b02, b12 = A[0, 1] / p, A[0, 2] / p, A[1, 2] / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
     r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
     r = min(max(r, -1.0), 1.0)
-    phi = math.acos(r) / 3.0
-    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    x = q + 2.0 * p * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
+    x -= 1e-7 * (p + abs(q))  # the closed form may err by ~sqrt(eps) p: start left of the root
+    for _ in range(60):
+        c0, c1, c2 = A[0, 0] - x, A[1, 1] - x, A[2, 2] - x
+        m12, m02, m01 = c1 * c2 - a12 * a12, c0 * c2 - a02 * a02, c0 * c1 - a01 * a01
+        det = c0 * m12 - a01 * (a01 * c2 - a12 * a02) + a02 * (a01 * a12 - c1 * a02)
+        slope = m12 + m02 + m01  # -d det / dx
+        if slope <= 0.0:
+            break
+        step = det / slope
+        if not step > 1e-17 * (p + abs(q)):
+            if step > 0.0:
+                x += step
+            break
+        x += step
+    return x
 
 
 @_jit
@@ -211,7 +233,9 @@ def control_kernel(
     radii: FloatArray,
     prm: FloatArray,
     axes: npt.NDArray[np.int64],
-    x_des: FloatArray,
+    x_d: FloatArray,
+    xd_d: FloatArray,
+    xdd_d: FloatArray,
     v: FloatArray,
     g_prev: FloatArray,
     use_gdot: bool,
@@ -239,7 +263,7 @@ def control_kernel(
         centres, radii: Obstacles ``(n_obs, 3)``, ``(n_obs,)`` [m].
         prm: Gains, step and objective, see the ``P_*`` indices.
         axes: Controlled world axes ``(m,)``.
-        x_des: Desired tip position, velocity, acceleration ``(3, 3)`` rows, all world axes.
+        x_d, xd_d, xdd_d: Desired tip position, velocity, acceleration ``(3,)``, all world axes.
         v: Joint velocities ``(nv,)`` [rad/s].
         g_prev: ``g`` of the previous step ``(nv,)`` [rad/s] (for the backward difference).
         use_gdot: Whether ``gdot = (g - g_prev) / dt`` (else 0).
@@ -373,10 +397,10 @@ def control_kernel(
     err2 = 0.0
     for i in range(m):
         ax = axes[i]
-        ei = x_des[0, ax] - p_tool[ax]
+        ei = x_d[ax] - p_tool[ax]
         e[i] = ei
         err2 += ei * ei
-        r[i] = x_des[2, ax] + kv * (x_des[1, ax] - Jv[i]) + kp * ei - Jdv[i] - Jw[i]
+        r[i] = xdd_d[ax] + kv * (xd_d[ax] - Jv[i]) + kp * ei - Jdv[i] - Jw[i]
     for j in range(nv):
         en = gv[j]
         acc = w[j]
@@ -472,7 +496,7 @@ def record_kernel(
     i: int,
     t: float,
     p_tool: FloatArray,
-    x_des: FloatArray,
+    x_d: FloatArray,
     error: float,
     v: FloatArray,
     q: FloatArray,
@@ -496,7 +520,7 @@ def record_kernel(
     r_t[i] = t
     for c in range(3):
         r_x[i, c] = p_tool[c]
-        r_x_d[i, c] = x_des[0, c]
+        r_x_d[i, c] = x_d[c]
     r_error[i] = error
     en = 0.0
     for j in range(v.shape[0]):
@@ -518,13 +542,38 @@ def record_kernel(
         r_link_min[i, k] = dmin
 
 
+class _Outputs:
+    """One set of the buffers the kernels write (two sets alternate, see :class:`FastStep`)."""
+
+    def __init__(self, nv: int, m: int, n_links: int, n_obs: int) -> None:
+        from robot.controller import ControlOutput
+
+        self.g = np.zeros(nv)
+        self.e = np.zeros(m)
+        self.e_N = np.zeros(nv)
+        self.qdd = np.zeros(nv)
+        self.tau = np.zeros(nv)
+        self.scal = np.zeros(N_SCAL)
+        self.out = ControlOutput(tau=self.tau, qdd_des=self.qdd, e=self.e, e_N=self.e_N, lambda2=0.0, sigma_min=0.0)
+        self.n_links = n_links
+        self.resize(n_obs)
+
+    def resize(self, n_obs: int) -> None:
+        self.pairs_buf = np.zeros((self.n_links, n_obs, 7))
+        buf = self.pairs_buf
+        self.pairs = PairDistances(d=buf[..., 0], p_link=buf[..., 1:4], u=buf[..., 4:7])
+
+
 class FastStep:
     """The compiled step of one :class:`robot.sim.Simulation`.
 
     Holds numpy views into the simulation's own ``pin.Data`` (``J``, ``dJ``, ``M``, ``g``,
     ``nle``, ``ddq``, the link joints' placements and the tool frame's), taken once, and the
     preallocated buffers the kernels write. :meth:`step` does exactly what the numpy path of
-    ``Simulation.step`` does and leaves the simulation in the same state.
+    ``Simulation.step`` does and leaves the simulation in the same state. Two sets of output
+    buffers alternate, so the previous step's outputs (``g_prev`` and what
+    ``Simulation.snapshot`` reads) stay intact while a step runs, and a step that diverges
+    leaves them as they were.
     """
 
     def __init__(self, sim: Simulation) -> None:
@@ -532,7 +581,6 @@ class FastStep:
 
         from robot import description as desc
         from robot import sim as sim_module
-        from robot.controller import ControlOutput
         from robot.errors import SimulationDiverged
         from robot.trajectory import MovableTarget
 
@@ -562,24 +610,14 @@ class FastStep:
             [int(model.idx_vs[int(o.parentJoint)] + model.nvs[int(o.parentJoint)]) for o in geoms], dtype=np.int64
         )
         self.n_links = len(geoms)
-        self.x_des = np.zeros((3, 3))
-        self._g = (np.zeros(nv), np.zeros(nv))
-        self.qdd = np.zeros(nv)
-        self.tau = np.zeros(nv)
-        self.e_N = np.zeros(nv)
-        self.scal = np.zeros(N_SCAL)
+        m = len(sim.params.controller.task_axes)
+        n_obs = len(sim.obstacles)
+        self._sets = (_Outputs(nv, m, self.n_links, n_obs), _Outputs(nv, m, self.n_links, n_obs))
         self.status = np.zeros(N_STATUS)
+        self.prm = np.zeros(N_PRM)
         self._params: object = None
         self._obstacles: object = None
-        self.prm = np.zeros(N_PRM)
-        m = len(sim.params.controller.task_axes)
-        self.e = np.zeros(m)
-        self.out = ControlOutput(
-            tau=self.tau, qdd_des=self.qdd, e=self.e, e_N=self.e_N, lambda2=0.0, sigma_min=float("nan")
-        )
         self.supported = False
-        self.pairs_buf: FloatArray | None = None
-        self.pairs: PairDistances | None = None
 
     # ------------------------------------------------------------ caches
     def _set_params(self, p: SimParams) -> None:
@@ -591,9 +629,6 @@ class FastStep:
             return
         self.prm[:] = (cp.kp, cp.kv, cp.kn, cp.damping, cp.sigma_threshold, p.dt, *code, self._link_radius)
         self.axes = np.array(cp.task_axes, dtype=np.int64)
-        if len(self.axes) != len(self.e):
-            self.e = np.zeros(len(self.axes))
-            self.out.e = self.e
         self.backward = cp.gdot == "backward"
         self.gravity_only = cp.compensation == "gravity"
         self.clamp = p.joint_limits == "clamp"
@@ -602,13 +637,9 @@ class FastStep:
     def _set_obstacles(self, sim: Simulation) -> None:
         obs = sim.obstacles
         self._obstacles = obs
-        self.centres = np.ascontiguousarray(obs.centres, dtype=float).reshape(-1, 3)
-        self.radii = np.ascontiguousarray(obs.radii, dtype=float).reshape(-1)
+        self.centres = np.ascontiguousarray(obs.centres, dtype=np.float64).reshape(-1, 3)
+        self.radii = np.ascontiguousarray(obs.radii, dtype=np.float64).reshape(-1)
         n = len(self.radii)
-        if self.pairs_buf is None or self.pairs_buf.shape[1] != n:
-            self.pairs_buf = np.zeros((self.n_links, n, 7))
-            buf = self.pairs_buf
-            self.pairs = PairDistances(d=buf[..., 0], p_link=buf[..., 1:4], u=buf[..., 4:7])
         if sim._was_colliding.shape != (self.n_links, n):
             sim._was_colliding = np.zeros((self.n_links, n), dtype=bool)
 
@@ -639,14 +670,15 @@ class FastStep:
         if isinstance(traj, self._movable):
             traj.advance(dt)
         x_d3, xd_d3, xdd_d3 = traj.sample(sim.t)
-        x_des = self.x_des
-        x_des[0] = x_d3
-        x_des[1] = xd_d3
-        x_des[2] = xdd_d3
+        x_d3 = np.asarray(x_d3, dtype=np.float64)
+        xd_d3 = np.asarray(xd_d3, dtype=np.float64)
+        xdd_d3 = np.asarray(xdd_d3, dtype=np.float64)
+        b = self._sets[1] if sim._last_out is self._sets[0].out else self._sets[0]
+        if b.pairs_buf.shape[1] != len(self.radii):
+            b.resize(len(self.radii))
         g_prev = sim._g_prev
-        g = self._g[1] if g_prev is self._g[0] else self._g[0]
         use_gdot = self.backward and g_prev is not None
-        scal, pairs_buf, tau = self.scal, self.pairs_buf, self.tau
+        scal, pairs_buf, tau, g = b.scal, b.pairs_buf, b.tau, b.g
         control_kernel(
             self.J6,
             self.dJ6,
@@ -661,17 +693,19 @@ class FastStep:
             self.radii,
             self.prm,
             self.axes,
-            x_des,
+            x_d3,
+            xd_d3,
+            xdd_d3,
             v,
-            g_prev if g_prev is not None else g,
+            g_prev if use_gdot else g,
             use_gdot,
             self.M,
             N,
             pairs_buf,
             g,
-            self.e,
-            self.e_N,
-            self.qdd,
+            b.e,
+            b.e_N,
+            b.qdd,
             tau,
             scal,
         )
@@ -708,8 +742,8 @@ class FastStep:
         sim._torque_over = bool(status[ST_TORQUE_OVER])
         sim._at_limit = bool(status[ST_AT_LIMIT])
         x3 = self.p_tool.copy()
-        sim._x, sim._x_d = x3, x_des[0].copy()
-        out = self.out
+        sim._x, sim._x_d = x3, x_d3
+        out = b.out
         out.lambda2 = float(scal[S_LAMBDA2])
         out.sigma_min = float(scal[S_SIGMA_MIN])
         if sim.steps % sim.record_every == 0:
@@ -718,11 +752,11 @@ class FastStep:
                 r.count % r.capacity,
                 sim.t,
                 x3,
-                x_des,
+                x_d3,
                 err,
                 v,
                 q,
-                self.e_N,
+                b.e_N,
                 tau,
                 out.lambda2,
                 pairs_buf,
@@ -739,7 +773,7 @@ class FastStep:
                 r.distance,
             )
             r.count += 1
-        sim._last_out, sim._last_pairs, sim._last_g = out, self.pairs, g
+        sim._last_out, sim._last_pairs, sim._last_g = out, b.pairs, g
         sim._g_prev = g
         sim.q, sim.v = q_new, v_new
         sim.t += dt
