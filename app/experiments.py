@@ -68,6 +68,11 @@ LAMBDAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
 """Length scales of the lambda sweep [m]."""
 V_REF_GRID = (0.1, 0.3, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0)
 """Escape speeds at link two's initial clearance for the Fig. 16 threshold search [m/s]."""
+SPARSE_V_REF_GRID = (0.03, 0.3, 3.0)
+"""Grid used instead where even the smallest ``v_m = v_ref exp(d0 / lambda)`` exceeds
+:data:`V_M_MAX`: those runs take the (about ten times slower) numpy path of
+:class:`ReferencedEscapeVelocity`, and at such length scales link two already stays clear at
+the smallest speeds."""
 CLEARANCE_MM = 50.0
 """Link two's minimum distance that counts as "kept clear" in the threshold search [mm]
 (half its initial 100 mm clearance in the benchmark)."""
@@ -684,7 +689,10 @@ def sweep_lambda(opts: Options) -> Experiment:
             )
         )
     for lam in lams:
-        for vr in opts.vref:
+        grid = opts.vref
+        if opts.vref == V_REF_GRID and min(grid) * math.exp(d_bench / lam) > V_M_MAX:
+            grid = SPARSE_V_REF_GRID
+        for vr in grid:
             specs.append(
                 RunSpec(
                     f"threshold_lambda_{lam:g}_vref_{vr:g}",
@@ -728,11 +736,13 @@ def sweep_lambda(opts: Options) -> Experiment:
             r["distance_mm"][UPPER_ARM]["obstacle_1"]["min"] if r["diverged"] is None else float("nan") for r in rows
         ]
         mins = [float("nan") if m is None else m for m in mins]
-        vr_star = critical_v_ref([r["v_ref"] for r in rows], mins, opts.clearance_mm)
+        v_refs = [r["v_ref"] for r in rows]
+        vr_star = critical_v_ref(v_refs, mins, opts.clearance_mm)
         threshold.append(
             {
                 "lambda": lam,
                 "critical_v_ref": vr_star,
+                "at_grid_minimum": vr_star is not None and vr_star == min(v_refs),
                 "critical_v_m": None if vr_star is None else float(vr_star * math.exp(d_bench / lam)),
                 "min_distance_mm": dict(zip([r["v_ref"] for r in rows], mins, strict=True)),
                 "collisions": [r["v_ref"] for r in rows if r["collision"]],
@@ -752,6 +762,7 @@ def sweep_lambda(opts: Options) -> Experiment:
         "threshold": {
             "obstacles_m": [list(o) for o in BENCHMARK_OBSTACLES],
             "v_ref": list(opts.vref),
+            "v_ref_sparse": list(SPARSE_V_REF_GRID),
             "d_ref_m": d_bench,
             "clearance_mm": opts.clearance_mm,
             "speed": speed,

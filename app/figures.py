@@ -210,6 +210,16 @@ def draw_sweep_lambda(results: Sequence[RunResult], tables: dict[str, Any], out:
     ok = [row for row in thr if row["critical_v_ref"] is not None]
     a2.loglog([r["lambda"] for r in ok], [r["critical_v_ref"] for r in ok], "o-", label="critical v_ref")
     a2.loglog([r["lambda"] for r in ok], [r["critical_v_m"] for r in ok], "s--", label="critical v_m")
+    bound = [r for r in ok if r.get("at_grid_minimum")]
+    if bound:
+        a2.loglog(
+            [r["lambda"] for r in bound],
+            [r["critical_v_ref"] for r in bound],
+            "v",
+            color="k",
+            ms=7,
+            label="upper bound (smallest v_ref tried)",
+        )
     a2.set_xlabel("length scale λ [m]")
     a2.set_ylabel("critical escape speed [m/s]")
     a2.legend()

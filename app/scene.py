@@ -153,6 +153,7 @@ class SceneView:
         scene = server.scene
         scene.configure_environment_map(None)  # the HDRI makes software rendering crawl
         scene.configure_default_lights(True, cast_shadow=False)
+        scene.add_light_ambient("/lights/ambient", intensity=0.8)
         scene.set_up_direction("+z")
         scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, plane="xy")
         self.arm = _Arm(server, robot, "/arm", ghost=False)

@@ -76,7 +76,7 @@ class App:
         self.core = SimCore(self.robot, self._settings, self._obstacle_tuple())
         self.sim = SimThread(self.core)
         self.server = viser.ViserServer(host=options.host, port=options.port, label="lwa4-avoid", verbose=False)
-        self.server.initial_camera.position = (1.5, -1.3, 1.1)
+        self.server.initial_camera.position = (1.05, -0.95, 0.95)
         self.server.initial_camera.look_at = (0.2, 0.0, 0.5)
         self.view = SceneView(self.server, self.robot, self._obstacle_dragged, self._target_dragged)
         self.view.sync_obstacles(self.obstacle_items())

@@ -1,0 +1,244 @@
+"""The page in headless Chromium: scene drawn, GUI edits reach the server, the arm avoids.
+
+Needs Debian's Chromium at /usr/bin/chromium (see BROWSER-TESTING.md); skipped without it.
+Set ``LWA4_SCREENSHOT_DIR=docs/screenshots`` to refresh the README's screenshots.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed at /usr/bin/chromium"),
+]
+
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+VIEWPORT = {"width": 1400, "height": 900}
+ARM_NODE = "/arm/visual/link_1/link_2"
+OBSTACLE_NODE = "/obstacles/1/sphere"
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def app(robot: Any) -> Iterator[Any]:
+    from app.server import App
+    from app.tasks import ServeOptions, Settings
+
+    a = App(ServeOptions(port=0, scene="paper-6.2", settings=Settings(task="line")), robot).start()
+    yield a
+    assert a.close(timeout=1.0)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = Path(os.environ.get("LWA4_SCREENSHOT_DIR") or tmp_path_factory.mktemp("screenshots"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def open_page(browser: Any, app: Any) -> Any:
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto(f"http://127.0.0.1:{app.port}/")
+    page.wait_for_function("window.__viserTestpoints && window.__viserTestpoints.rendererInfo", timeout=30000)
+    for name in (ARM_NODE, OBSTACLE_NODE):
+        page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{name!r}]", timeout=30000)
+    frame0 = page.evaluate("window.__viserTestpoints.rendererInfo.render.frame")
+    page.wait_for_function(f"window.__viserTestpoints.rendererInfo.render.frame >= {frame0 + 2}", timeout=30000)
+    return page
+
+
+def dismiss_notifications(page: Any) -> None:
+    for button in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            button.click(timeout=2000)
+        except Exception:
+            pass
+
+
+def set_number(page: Any, label: str, value: float, check: Callable[[], bool] | None = None) -> None:
+    """Type into the number box beside a slider and press Enter; retry until ``check()``."""
+    slider_id = page.locator("label", has_text=label).first.get_attribute("for")
+    box = page.locator(f'[id="{slider_id}"]').locator("xpath=..").locator("input.mantine-NumberInput-input")
+    for _ in range(3):
+        box.fill(f"{value:g}")
+        box.press("Enter")
+        if check is None:
+            return
+        try:
+            wait_until(check, 5, f"{label} = {value:g} on the server")
+            return
+        except AssertionError:
+            continue
+    raise AssertionError(f"{label} = {value:g} never reached the server")
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick an option of a dropdown."""
+    input_id = page.locator("label", has_text=label).first.get_attribute("for")
+    page.locator(f'[id="{input_id}"]').click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def click_button(page: Any, text: str) -> None:
+    page.get_by_role("button", name=text, exact=True).click()
+
+
+def pixel_counts(png: Path) -> tuple[int, int]:
+    """(dark arm-module pixels, obstacle-orange pixels) in the 3D view, left of the panel."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    view = img[:, : int(VIEWPORT["width"] * 0.68)]
+    r, g, b = view[..., 0], view[..., 1], view[..., 2]
+    dark = (r < 60) & (g < 60) & (b < 60)
+    orange = (r > 120) & (r > g + 30) & (g > b + 20) & (r - b > 90)
+    return int(dark.sum()), int(orange.sum())
+
+
+def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Path) -> None:
+    page = open_page(browser, app)
+    try:
+        dismiss_notifications(page)
+        # Make the obstacle easy to see for the pixel check: radius 0.05 m.
+        set_number(page, "obstacle radius [m]", 0.05, lambda: app.sim.latest.obstacles[0].radius == 0.05)
+        time.sleep(1.0)
+        png = shots / "page.png"
+        page.screenshot(path=str(png))
+        dark, orange = pixel_counts(png)
+        assert dark > 2000, f"arm not drawn: {dark} dark pixels"
+        assert orange > 200, f"obstacle not drawn: {orange} orange pixels"
+
+        # v_m through the number box: the settings and the running simulation both change.
+        set_number(page, "v_m [m/s]", 5)
+        wait_until(lambda: app.sim.latest.settings.v_m == 5.0, 5, "v_m = 5 on the server")
+        assert app.settings.v_m == 5.0
+        assert app.core.main.params.objective.v_m == 5.0
+        # Out of range: clamped to the range, and the page says why.
+        set_number(page, "Kp [1/s²]", 50000)
+        wait_until(lambda: app.sim.latest.settings.kp == 2000.0, 5, "Kp clamped to 2000")
+        set_number(page, "Kp [1/s²]", 200)
+        wait_until(lambda: app.sim.latest.settings.kp == 200.0, 5, "Kp back to 200")
+
+        # The method through the dropdown.
+        choose(page, "method", "reciprocal")
+        wait_until(lambda: app.sim.latest.settings.method == "reciprocal", 5, "method = reciprocal")
+        assert type(app.core.main.params.objective).__name__ == "ReciprocalDistance"
+        choose(page, "method", "escape-velocity")
+        set_number(page, "v_m [m/s]", 20)
+        wait_until(
+            lambda: app.sim.latest.settings.method == "escape-velocity" and app.sim.latest.settings.v_m == 20.0,
+            5,
+            "escape velocity, v_m = 20",
+        )
+
+        # Hold the tip at q0, then move the obstacle into the forearm's way through the GUI.
+        # lambda = 0.1 m: with the paper's literal 1 m, exp(-d) barely decays and the arm
+        # would already move away from the obstacle while it is still far above.
+        target = (0.276, 0.08, 0.676)  # 80 mm beside the forearm's middle: penetrating by 10 mm
+        set_number(page, "lambda [m]", 0.1)
+        choose(page, "task", "hold")
+        set_number(page, "obstacle z [m]", 1.45)  # far above the arm
+        wait_until(lambda: app.sim.latest.obstacles[0].centre[2] == 1.45, 5, "obstacle lifted")
+        click_button(page, "Reset")
+        wait_until(
+            lambda: (
+                app.sim.latest.settings.task == "hold"
+                and app.sim.latest.settings.length_scale == 0.1
+                and 0 < app.sim.latest.main.t < 1.0
+            ),
+            5,
+            "reset",
+        )
+        # Place x and y up there, then drop it in with one z edit.
+        set_number(page, "obstacle x [m]", target[0])
+        set_number(page, "obstacle y [m]", target[1])
+        wait_until(lambda: app.sim.latest.obstacles[0].centre[:2] == target[:2], 5, "obstacle above the forearm")
+        t_before = app.sim.latest.main.t
+        set_number(page, "obstacle z [m]", target[2])
+        wait_until(lambda: np.allclose(app.sim.latest.obstacles[0].centre, target, atol=1e-6), 5, "obstacle moved")
+        wait_until(lambda: app.sim.latest.main.t > t_before + 3.0, 30, "3 s of simulated time")
+        # The server's own 100 Hz history: one obstacle, so a link's clearance is to it.
+        h = app.core.history
+        rows = h.rows()
+        rows = rows[rows[:, h.index["t_s"]] > t_before]
+        clearance = np.min([rows[:, h.index[f"clearance_{r}_m"]] for r in app.robot.segment_roles], axis=0)
+        error = rows[:, h.index["error_m"]]
+        assert clearance[0] > 0.5, "the obstacle was not far above the arm before the drop"
+        assert clearance.min() < 0.0, f"the obstacle did not land in the arm: {clearance.min() * 1000:.1f} mm"
+        assert clearance[-1] > 0.03, f"clearance did not recover: {clearance[-1] * 1000:.1f} mm"
+        assert error.max() < 0.005, f"tip stopped tracking: {error.max() * 1000:.2f} mm"
+        page.locator("label", has_text="show link capsules").first.click()
+        time.sleep(1.0)
+        page.screenshot(path=str(shots / "avoiding.png"))
+
+        # Compare mode: the ghost arm appears and feeds the plots.
+        choose(page, "compare with", "reciprocal")
+        wait_until(lambda: app.sim.latest.ghost is not None, 5, "ghost arm")
+        page.wait_for_function("!!window.__viserMutable.nodeRefFromName['/ghost/visual/link_1/link_2']")
+        time.sleep(1.5)
+        page.screenshot(path=str(shots / "compare.png"))
+        rows = app.core.history.rows(20)
+        assert np.isfinite(rows[:, app.core.history.index["ghost_error_m"]]).all()
+    finally:
+        page.close()
+
+
+def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
+    app.change(task="loop", compare="off")
+    first, second = open_page(browser, app), open_page(browser, app)
+    try:
+        wait_until(lambda: len(app.server.get_clients()) >= 2, 10, "two clients")
+        time.sleep(0.5)
+        first.close()
+        wait_until(lambda: len(app.server.get_clients()) == 1, 10, "one client left")
+        steps0 = app.sim.latest.main.steps
+        js = f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}].quaternion.toArray()"
+        q_a = np.array(second.evaluate(js))
+        time.sleep(1.5)
+        q_b = np.array(second.evaluate(js))
+        assert app.sim.latest.main.steps > steps0 + 300, "the simulation stopped"
+        assert app.sim.alive
+        assert np.abs(q_a - q_b).max() > 1e-4, "the remaining client stopped receiving poses"
+    finally:
+        for p in (first, second):
+            if not p.is_closed():
+                p.close()
