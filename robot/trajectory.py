@@ -94,6 +94,9 @@ class Line:
             n = math.nan
         if not math.isfinite(n) or n < 1e-9:
             raise InvalidParameter(f"direction must be a non-zero finite vector, got {self.direction}")
+        # Cached for sample(), which runs every control step (not dataclass fields).
+        object.__setattr__(self, "_unit", np.array(self.direction, dtype=float).reshape(3) / n)
+        object.__setattr__(self, "_start", np.array(self.start, dtype=float).reshape(3))
 
     @property
     def duration(self) -> float:
@@ -104,18 +107,20 @@ class Line:
         return 2 * self.ramp + max(self.length - vpk * self.ramp, 0.0) / vpk
 
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        u = np.asarray(self.direction, dtype=float)
-        u = u / np.linalg.norm(u)
+        u: FloatArray = self._unit  # type: ignore[attr-defined]
+        start: FloatArray = self._start  # type: ignore[attr-defined]
         sign = 1.0
-        if self.loop and self.duration > 0:
-            k, tau = divmod(t, self.duration)
-            if int(k) % 2 == 1:  # on the way back
-                s, sd, sdd = trapezoid_profile(tau, self.length, self.speed, self.ramp)
-                s, sign = self.length - s, -1.0
-                return np.asarray(self.start) + s * u, sign * sd * u, sign * sdd * u
-            t = tau
+        if self.loop:
+            duration = self.duration
+            if duration > 0:
+                k, tau = divmod(t, duration)
+                if int(k) % 2 == 1:  # on the way back
+                    s, sd, sdd = trapezoid_profile(tau, self.length, self.speed, self.ramp)
+                    s, sign = self.length - s, -1.0
+                    return start + s * u, sign * sd * u, sign * sdd * u
+                t = tau
         s, sd, sdd = trapezoid_profile(t, self.length, self.speed, self.ramp)
-        return np.asarray(self.start) + s * u, sd * u, sdd * u
+        return start + s * u, sd * u, sdd * u
 
 
 @dataclass
