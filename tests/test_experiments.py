@@ -1,0 +1,269 @@
+"""Section 6 experiments, reduced (short runs): the paper's qualitative claims, asserted with
+numbers read back from each experiment's ``summary.json``, and the output contract."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from PIL import Image
+
+from app import cli
+from app.experiments import critical_v_ref
+from robot.errors import InvalidParameter
+from robot.objectives import EscapeVelocity, ReferencedEscapeVelocity
+
+ROLES = ("base", "upper_arm", "forearm", "tool")
+METHOD_NAMES = {"escape-velocity", "reciprocal", "min-distance", "squared-distance"}
+
+
+def run(tmp: Path, *argv: str) -> tuple[dict[str, Any], Path]:
+    out = tmp / argv[0]
+    assert cli.main(["run", *argv, "--out", str(out), "--quiet"]) == 0
+    return json.loads((out / "summary.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("experiments")
+
+
+@pytest.fixture(scope="module")
+def planar(tmp: Path) -> tuple[dict[str, Any], Path]:
+    return run(tmp, "planar-two-obstacles", "--duration", "3", "--jobs", "1")
+
+
+@pytest.fixture(scope="module")
+def bench(tmp: Path) -> tuple[dict[str, Any], Path]:
+    return run(tmp, "benchmark", "--duration", "5")
+
+
+@pytest.fixture(scope="module")
+def sweep_vm(tmp: Path) -> tuple[dict[str, Any], Path]:
+    return run(tmp, "sweep-vm", "--vm", "1,5,20", "--duration", "3", "--jobs", "2")
+
+
+@pytest.fixture(scope="module")
+def sweep_speed(tmp: Path) -> tuple[dict[str, Any], Path]:
+    return run(tmp, "sweep-speed", "--duration", "2.5", "--jobs", "1")
+
+
+@pytest.fixture(scope="module")
+def sweep_lambda(tmp: Path) -> tuple[dict[str, Any], Path]:
+    return run(tmp, "sweep-lambda", "--lambda", "1,0.1,0.03", "--vref", "3,5", "--duration", "3", "--jobs", "2")
+
+
+def link_two(run_: dict[str, Any], obstacle: int) -> dict[str, float]:
+    return run_["distance_mm"]["upper_arm"][f"obstacle_{obstacle}"]
+
+
+# --------------------------------------------------------------------- section 6.1
+def test_planar_initial_distances_match_the_paper(planar: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = planar
+    for r in summary["runs"]:
+        # Paper: do1 = 71.66 mm, do2 = 78.43 mm at the start.
+        assert link_two(r, 1)["initial"] == pytest.approx(71.66, abs=0.5)
+        assert link_two(r, 2)["initial"] == pytest.approx(78.43, abs=0.05)
+
+
+def test_planar_methods_start_at_equal_null_space_speed(planar: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = planar
+    speeds = [r["initial_null_space_speed"] for r in summary["runs"]]
+    assert {r["method"] for r in summary["runs"]} == METHOD_NAMES
+    assert_allclose(speeds, speeds[0], rtol=1e-4)
+    assert speeds[0] > 0.1  # rad/s: the sub-task actually moves the arm
+
+
+def test_reciprocal_ends_with_link_two_closer_to_obstacle_two(planar: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = planar
+    rec = next(r for r in summary["runs"] if r["method"] == "reciprocal")
+    # Fig. 10: link two drifts toward obstacle two (ours: ~59 mm vs ~140 mm from obstacle one).
+    assert link_two(rec, 2)["final"] < link_two(rec, 1)["final"] - 50.0
+    assert link_two(rec, 2)["final"] < link_two(rec, 2)["initial"] - 10.0
+    assert not rec["collision"]
+    assert rec["tracking_error_mm"]["max"] < 0.5  # the tip is held
+
+
+def test_literal_escape_velocity_does_not_balance_in_6_1(planar: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = planar
+    ev = next(r for r in summary["runs"] if r["method"] == "escape-velocity")
+    # lambda = 1 m (exp(-d), d in m): link two is pushed onto obstacle two, like min-distance.
+    assert abs(link_two(ev, 1)["final"] - link_two(ev, 2)["final"]) > 150.0
+    assert link_two(ev, 2)["min"] < 5.0
+    md = next(r for r in summary["runs"] if r["method"] == "min-distance")
+    assert link_two(ev, 2)["min"] == pytest.approx(link_two(md, 2)["min"], abs=3.0)
+
+
+# --------------------------------------------------------------------- section 6.2
+def test_benchmark_tracking_error_after_4s_below_1mm(bench: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = bench
+    r = summary["runs"][0]
+    assert r["tracking_error_mm"]["after_4s_max"] < 1.0
+    assert r["tracking_error_mm"]["max"] < 5.0
+    assert r["v_m"] == 20.0 and r["lambda"] == 1.0 and r["speed"] == 0.06
+    assert summary["params"]["controller"]["kp"] == 200.0
+    assert summary["params"]["controller"]["kn"] == 170.0
+    assert summary["params"]["controller"]["compensation"] == "gravity"
+    assert not r["collision"]
+    assert link_two(r, 1)["min"] > 90.0  # v_m = 20 keeps link two away
+    assert link_two(r, 1)["initial"] == pytest.approx(100.27, abs=0.05)
+
+
+def test_benchmark_full_compensation_meets_the_papers_0_2_mm(tmp: Path, bench: tuple[dict[str, Any], Path]) -> None:
+    full, _ = run(tmp / "full", "benchmark", "--duration", "5", "--compensation", "full")
+    grav = bench[0]["runs"][0]["tracking_error_mm"]
+    err = full["runs"][0]["tracking_error_mm"]
+    # Gravity only (the paper's stated controller) misses 0.2 mm after 4 s; Coriolis included meets it.
+    assert grav["after_4s_max"] > 0.2
+    assert err["after_4s_max"] < 0.2
+    assert err["max"] < 1.0 < grav["max"]
+
+
+# --------------------------------------------------------------------- Figs. 16-17
+def test_sweep_vm_clearance_grows_across_the_critical_range(sweep_vm: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = sweep_vm
+    mins = {r["v_m"]: link_two(r, 1)["min"] for r in summary["runs"]}
+    assert mins[1.0] < mins[5.0] < mins[20.0]
+    assert mins[1.0] < 30.0  # below the critical v_m link two comes close
+    assert mins[5.0] > 50.0  # at v_m = 5 it stays clear
+    assert mins[20.0] > 95.0
+
+
+def test_sweep_speed_faster_task_comes_closer(sweep_speed: tuple[dict[str, Any], Path]) -> None:
+    summary, out = sweep_speed
+    mins = {r["speed"]: link_two(r, 1)["min"] for r in summary["runs"]}
+    assert set(mins) == {0.06, 0.24, 0.48}
+    assert all(r["v_m"] == 5.0 for r in summary["runs"])
+    assert mins[0.24] < mins[0.06] - 20.0
+    assert mins[0.48] < mins[0.06] - 20.0
+    # Fig. 17's horizontal axis: the measured tip x starts at 0.49 m and decreases.
+    rows = read_csv(out / "csv" / "speed_0.48.csv")
+    x = np.array([float(r["x_m"]) for r in rows])
+    assert x[0] == pytest.approx(0.49, abs=0.002)
+    assert x[-1] < x[0] - 0.3
+
+
+# --------------------------------------------------------------------- length scale
+def test_lambda_shrinking_balances_link_two_in_6_1(sweep_lambda: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = sweep_lambda
+    bal = {b["lambda"]: b["abs_diff_final_mm"] for b in summary["planar_balance"]}
+    # Measured by sweep-lambda: final |do1 - do2| ~260 mm (1 m), ~140 (0.1 m), ~57 (0.03 m) at 3 s.
+    assert bal[1.0] > bal[0.1] + 50.0 > bal[0.03] + 100.0
+    assert bal[1.0] > 200.0
+    assert bal[0.03] < 80.0
+    runs = [r for r in summary["runs"] if r["part"] == "planar"]
+    speeds = [r["initial_null_space_speed"] for r in runs]
+    assert_allclose(speeds, speeds[0], rtol=1e-4)  # compared at equal initial null-space speed
+
+
+def test_lambda_shrinking_lowers_the_fig16_threshold(sweep_lambda: tuple[dict[str, Any], Path]) -> None:
+    summary, _ = sweep_lambda
+    thr = {t["lambda"]: t for t in summary["threshold"]}
+    # v_ref = 3 m/s at the initial clearance fails at lambda = 1 m but suffices at 0.03 m.
+    assert thr[1.0]["min_distance_mm"]["3.0"] < 50.0
+    assert thr[0.03]["min_distance_mm"]["3.0"] > 50.0
+    assert thr[1.0]["critical_v_ref"] == 5.0
+    assert thr[0.03]["critical_v_ref"] == 3.0
+    # ... while the equivalent v_m = v_ref exp(d0 / lambda) grows.
+    assert thr[0.03]["critical_v_m"] > 10 * thr[1.0]["critical_v_m"]
+    d0 = summary["params"]["threshold"]["d_ref_m"]
+    assert thr[1.0]["critical_v_m"] == pytest.approx(5.0 * math.exp(d0 / 1.0), rel=1e-9)
+
+
+def test_critical_v_ref_is_the_start_of_the_clear_tail() -> None:
+    v = [0.1, 1.0, 3.0, 5.0, 10.0]
+    assert critical_v_ref(v, [20, 60, 10, 70, 90], 50.0) == 5.0  # a pass below a fail does not count
+    assert critical_v_ref(v, [60, 60, 60, 70, 90], 50.0) == 0.1
+    assert critical_v_ref(v, [60, 60, 60, 70, 40], 50.0) is None
+    assert critical_v_ref(v[::-1], [90, 70, 10, 60, 20], 50.0) == 5.0  # grid order does not matter
+
+
+def test_referenced_escape_velocity_is_eq_18() -> None:
+    d = np.linspace(-0.01, 0.3, 31)
+    ref = ReferencedEscapeVelocity(v_ref=2.0, length_scale=0.05, d_ref=0.1)
+    assert ref.v_m == pytest.approx(2.0 * math.exp(2.0))
+    assert_allclose(ref.escape_speed(d), EscapeVelocity(v_m=ref.v_m, length_scale=0.05).escape_speed(d), rtol=1e-12)
+    assert ref.escape_speed(np.array([0.1]))[0] == pytest.approx(2.0)
+    with pytest.raises(InvalidParameter):
+        ReferencedEscapeVelocity(v_ref=1.0, length_scale=1e-4, d_ref=0.1)
+
+
+# --------------------------------------------------------------------- output contract
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+FIGURES = {
+    "planar-two-obstacles": ["fig09_escape_velocity.png", "fig10_reciprocal.png", "fig09_10_all_methods.png"],
+    "benchmark": [
+        "fig11_desired_trajectory.png",
+        "fig12_tracking_error.png",
+        "fig13_joint_velocities.png",
+        "fig15_null_space_error.png",
+        "benchmark_link_distances.png",
+    ],
+    "sweep-vm": ["fig16_distance_vs_vm.png"],
+    "sweep-speed": ["fig17_distance_vs_tip_x.png"],
+    "sweep-lambda": ["lambda_planar_balance.png", "lambda_fig16_threshold.png"],
+}
+
+
+@pytest.mark.parametrize("name", list(FIGURES))
+def test_outputs_exist_and_parse(name: str, request: pytest.FixtureRequest) -> None:
+    fixture = {"planar-two-obstacles": "planar", "benchmark": "bench"}.get(name, name.replace("-", "_"))
+    summary, out = request.getfixturevalue(fixture)
+    assert summary["experiment"] == name
+    assert isinstance(summary["params"], dict) and "controller" in summary["params"]
+    for png in FIGURES[name]:
+        with Image.open(out / png) as im:
+            assert im.format == "PNG" and im.size[0] >= 400
+    assert summary["runs"]
+    for r in summary["runs"]:
+        assert r["method"] in METHOD_NAMES
+        for key in ("v_m", "lambda", "speed", "max_joint_speed", "max_e_N", "collision", "wall_s"):
+            assert key in r
+        assert set(r["tracking_error_mm"]) >= {"max", "after_4s_max"}
+        assert isinstance(r["collision"], bool)
+        assert r["diverged"] is None
+        n_obs = len(summary["params"].get("obstacles_m") or summary["params"]["planar"]["obstacles_m"])
+        if r["scene"] == "benchmark":
+            n_obs = 1
+        assert set(r["distance_mm"]) == set(ROLES)
+        for role in ROLES:
+            assert set(r["distance_mm"][role]) == {f"obstacle_{j + 1}" for j in range(n_obs)}
+            for d in r["distance_mm"][role].values():
+                assert d["min"] <= d["initial"] + 1e-9 and d["min"] <= d["final"] + 1e-9
+        rows = read_csv(out / "csv" / f"{r['label']}.csv")
+        t = np.array([float(row["t_s"]) for row in rows])
+        assert t[0] == 0.0 and (np.diff(t) > 0).all()
+        assert t[-1] == pytest.approx(r["simulated_s"], abs=0.06)
+        d0 = float(rows[0]["d_upper_arm_obstacle_1_mm"])
+        assert d0 == pytest.approx(link_two(r, 1)["initial"], abs=1e-3)
+        err = np.array([float(row["error_mm"]) for row in rows])
+        assert err.max() <= r["tracking_error_mm"]["max"] + 1e-5
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "benchmark", "--kp", "-1"],
+        ["run", "benchmark", "--method", "nearest"],
+        ["run", "benchmark", "--vm", "1,2"],
+        ["run", "sweep-vm", "--method", "reciprocal"],
+        ["run", "benchmark", "--lambda", "0"],
+        ["run", "benchmark", "--dt", "nan"],
+        ["run", "sweep-lambda", "--vref", "-1"],
+    ],
+)
+def test_bad_options_exit_2(argv: list[str], tmp: Path) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*argv, "--out", str(tmp / "bad"), "--quiet"])
+    assert exc.value.code == 2
+    assert not (tmp / "bad" / "summary.json").exists()
