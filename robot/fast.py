@@ -178,16 +178,18 @@ def _distances(
     for k in range(len(rot)):
         R = rot[k]
         p = pos[k]
-        c = np.empty(3)
-        ax = np.empty(3)
-        for i in range(3):
-            c[i] = R[i, 0] * seg_local[k, 0, 0] + R[i, 1] * seg_local[k, 0, 1] + R[i, 2] * seg_local[k, 0, 2] + p[i]
-            ax[i] = R[i, 0] * seg_local[k, 1, 0] + R[i, 1] * seg_local[k, 1, 1] + R[i, 2] * seg_local[k, 1, 2]
         h = seg_half[k]
-        a0, a1, a2 = c[0] - h * ax[0], c[1] - h * ax[1], c[2] - h * ax[2]
-        ab0 = (c[0] + h * ax[0]) - a0
-        ab1 = (c[1] + h * ax[1]) - a1
-        ab2 = (c[2] + h * ax[2]) - a2
+        # Capsule centre c and axis x in the world: R @ local + p.
+        c0 = R[0, 0] * seg_local[k, 0, 0] + R[0, 1] * seg_local[k, 0, 1] + R[0, 2] * seg_local[k, 0, 2] + p[0]
+        c1 = R[1, 0] * seg_local[k, 0, 0] + R[1, 1] * seg_local[k, 0, 1] + R[1, 2] * seg_local[k, 0, 2] + p[1]
+        c2 = R[2, 0] * seg_local[k, 0, 0] + R[2, 1] * seg_local[k, 0, 1] + R[2, 2] * seg_local[k, 0, 2] + p[2]
+        x0 = R[0, 0] * seg_local[k, 1, 0] + R[0, 1] * seg_local[k, 1, 1] + R[0, 2] * seg_local[k, 1, 2]
+        x1 = R[1, 0] * seg_local[k, 1, 0] + R[1, 1] * seg_local[k, 1, 1] + R[1, 2] * seg_local[k, 1, 2]
+        x2 = R[2, 0] * seg_local[k, 1, 0] + R[2, 1] * seg_local[k, 1, 1] + R[2, 2] * seg_local[k, 1, 2]
+        a0, a1, a2 = c0 - h * x0, c1 - h * x1, c2 - h * x2
+        ab0 = (c0 + h * x0) - a0
+        ab1 = (c1 + h * x1) - a1
+        ab2 = (c2 + h * x2) - a2
         abab = ab0 * ab0 + ab1 * ab1 + ab2 * ab2
         for j in range(n_obs):
             o0, o1, o2 = centres[j, 0], centres[j, 1], centres[j, 2]
@@ -301,30 +303,30 @@ def control_kernel(
         for j in range(min(seg_nj[k], nv)):
             g[j] += J6[0, j] * f0 + J6[1, j] * f1 + J6[2, j] * f2 + J6[3, j] * t0 + J6[4, j] * t1 + J6[5, j] * t2
 
-    # --- tool Jacobian and its time variation (LOCAL_WORLD_ALIGNED), controlled rows
+    # --- tool Jacobian and its time variation (LOCAL_WORLD_ALIGNED), controlled rows:
+    # J_tool[:, j] = v_j + w_j x p, d/dt = dv_j + dw_j x p + w_j x pdot, pdot = J_tool v.
     x0, x1, x2 = p_tool[0], p_tool[1], p_tool[2]
-    Jt = np.zeros((3, nv))
-    for j in range(min(tool_nj, nv)):
-        Jt[0, j] = J6[0, j] + J6[4, j] * x2 - J6[5, j] * x1
-        Jt[1, j] = J6[1, j] + J6[5, j] * x0 - J6[3, j] * x2
-        Jt[2, j] = J6[2, j] + J6[3, j] * x1 - J6[4, j] * x0
+    nt = min(tool_nj, nv)
     pd0 = pd1 = pd2 = 0.0
-    for j in range(nv):
-        pd0 += Jt[0, j] * v[j]
-        pd1 += Jt[1, j] * v[j]
-        pd2 += Jt[2, j] * v[j]
-    dJt = np.zeros((3, nv))
-    for j in range(min(tool_nj, nv)):
+    for j in range(nt):
+        pd0 += (J6[0, j] + J6[4, j] * x2 - J6[5, j] * x1) * v[j]
+        pd1 += (J6[1, j] + J6[5, j] * x0 - J6[3, j] * x2) * v[j]
+        pd2 += (J6[2, j] + J6[3, j] * x1 - J6[4, j] * x0) * v[j]
+    J = np.zeros((m, nv))
+    Jd = np.zeros((m, nv))
+    for j in range(nt):
         w0, w1, w2 = J6[3, j], J6[4, j], J6[5, j]
-        dJt[0, j] = dJ6[0, j] + dJ6[4, j] * x2 - dJ6[5, j] * x1 + w1 * pd2 - w2 * pd1
-        dJt[1, j] = dJ6[1, j] + dJ6[5, j] * x0 - dJ6[3, j] * x2 + w2 * pd0 - w0 * pd2
-        dJt[2, j] = dJ6[2, j] + dJ6[3, j] * x1 - dJ6[4, j] * x0 + w0 * pd1 - w1 * pd0
-    J = np.empty((m, nv))
-    Jd = np.empty((m, nv))
-    for i in range(m):
-        for j in range(nv):
-            J[i, j] = Jt[axes[i], j]
-            Jd[i, j] = dJt[axes[i], j]
+        for i in range(m):
+            ax = axes[i]
+            if ax == 0:
+                J[i, j] = J6[0, j] + w1 * x2 - w2 * x1
+                Jd[i, j] = dJ6[0, j] + dJ6[4, j] * x2 - dJ6[5, j] * x1 + w1 * pd2 - w2 * pd1
+            elif ax == 1:
+                J[i, j] = J6[1, j] + w2 * x0 - w0 * x2
+                Jd[i, j] = dJ6[1, j] + dJ6[5, j] * x0 - dJ6[3, j] * x2 + w2 * pd0 - w0 * pd2
+            else:
+                J[i, j] = J6[2, j] + w0 * x1 - w1 * x0
+                Jd[i, j] = dJ6[2, j] + dJ6[3, j] * x1 - dJ6[4, j] * x0 + w0 * pd1 - w1 * pd0
 
     # --- damped pseudo-inverse, Eq. (8): A = J J^T + lambda^2 I, one Cholesky, X = A^-1 J
     A = np.empty((m, m))
@@ -343,72 +345,62 @@ def control_kernel(
         lambda2 = (1.0 - (sigma_min / thr) ** 2) * prm[P_DAMPING] ** 2
     for i in range(m):
         A[i, i] += lambda2
-    L = np.zeros((m, m))
+    # Cholesky A = L L^T, in place in the lower triangle of A.
     for i in range(m):
         for k in range(i + 1):
             acc = A[i, k]
             for j in range(k):
-                acc -= L[i, j] * L[k, j]
+                acc -= A[i, j] * A[k, j]
             if i == k:
-                L[i, i] = math.sqrt(acc) if acc > 0.0 else 0.0
+                A[i, i] = math.sqrt(acc) if acc > 0.0 else 0.0
             else:
-                L[i, k] = acc / L[k, k]
+                A[i, k] = acc / A[k, k]
     X = J.copy()  # becomes A^-1 J (m, nv); J+ = X^T
     for c in range(nv):
         for i in range(m):  # forward: L y = J[:, c]
             acc = X[i, c]
             for j in range(i):
-                acc -= L[i, j] * X[j, c]
-            X[i, c] = acc / L[i, i]
+                acc -= A[i, j] * X[j, c]
+            X[i, c] = acc / A[i, i]
         for i in range(m - 1, -1, -1):  # backward: L^T x = y
             acc = X[i, c]
             for j in range(i + 1, m):
-                acc -= L[j, i] * X[j, c]
-            X[i, c] = acc / L[i, i]
+                acc -= A[j, i] * X[j, c]
+            X[i, c] = acc / A[i, i]
 
     # --- Eq. (12)-(13): e_N = P (g - v); thetadd_N = P w, w = gdot - Jdot^T X g + K_N (g - v)
     kn = prm[P_KN]
-    Xg = np.zeros(m)
+    mv = np.zeros((5, m))  # rows: X g, J (g - v), J w, J v, Jdot v
     for i in range(m):
         for j in range(nv):
-            Xg[i] += X[i, j] * g[j]
-    gv = np.empty(nv)
-    w = np.empty(nv)
+            mv[0, i] += X[i, j] * g[j]
     for j in range(nv):
-        gv[j] = g[j] - v[j]
-        gd = (g[j] - g_prev[j]) / dt if use_gdot else 0.0
-        acc = gd + kn * gv[j]
+        gv = g[j] - v[j]
+        acc = ((g[j] - g_prev[j]) / dt if use_gdot else 0.0) + kn * gv
         for i in range(m):
-            acc -= Jd[i, j] * Xg[i]
-        w[j] = acc
-    Jgv = np.zeros(m)
-    Jw = np.zeros(m)
-    Jv = np.zeros(m)
-    Jdv = np.zeros(m)
+            acc -= Jd[i, j] * mv[0, i]
+        qdd[j] = acc  # w, for now
+        e_N[j] = gv  # g - v, for now
     for i in range(m):
         for j in range(nv):
-            Jgv[i] += J[i, j] * gv[j]
-            Jw[i] += J[i, j] * w[j]
-            Jv[i] += J[i, j] * v[j]
-            Jdv[i] += Jd[i, j] * v[j]
-    # --- Eq. (11): qdd = J+ (xdd_d + Kv ed + Kp e - Jdot v) + thetadd_N; tau = M qdd + N
+            mv[1, i] += J[i, j] * e_N[j]
+            mv[2, i] += J[i, j] * qdd[j]
+            mv[3, i] += J[i, j] * v[j]
+            mv[4, i] += Jd[i, j] * v[j]
+    # --- Eq. (11): qdd = J+ (xdd_d + Kv ed + Kp e - Jdot v) + thetadd_N; tau = M qdd + N,
+    # with thetadd_N = w - J+ (J w): qdd = w + X^T (xdd_d + Kv ed + Kp e - Jdot v - J w).
     kp, kv = prm[P_KP], prm[P_KV]
-    r = np.empty(m)
     err2 = 0.0
     for i in range(m):
         ax = axes[i]
         ei = x_d[ax] - p_tool[ax]
         e[i] = ei
         err2 += ei * ei
-        r[i] = xdd_d[ax] + kv * (xd_d[ax] - Jv[i]) + kp * ei - Jdv[i] - Jw[i]
+        mv[2, i] = xdd_d[ax] + kv * (xd_d[ax] - mv[3, i]) + kp * ei - mv[4, i] - mv[2, i]
     for j in range(nv):
-        en = gv[j]
-        acc = w[j]
         for i in range(m):
-            en -= X[i, j] * Jgv[i]
-            acc += X[i, j] * r[i]
-        e_N[j] = en
-        qdd[j] = acc
+            e_N[j] -= X[i, j] * mv[1, i]
+            qdd[j] += X[i, j] * mv[2, i]
     for i in range(nv):
         acc = N[i]
         for j in range(nv):
