@@ -259,7 +259,7 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
     ``max_e_N`` [rad/s], ``collision``, ``wall_s``, ``distance_mm``
     {role: {``obstacle_j``: {``initial``, ``final``, ``min``}}} (surface distances [mm]), plus
     ``label``, ``scene``, ``gain``, ``v_ref``, ``initial_null_space_speed``, ``joint_limit_hit``,
-    ``joints_at_limit``, ``torque_over_limit``, ``diverged``, ``simulated_s``, ``steps``.
+    ``joints_at_limit``, ``q_range_deg``, ``line_peak_speed`` [m/s], ``torque_over_limit``, ``diverged``, ``simulated_s``, ``steps``.
     """
     rec = sim.recorder
     t = rec.view("t")
@@ -284,6 +284,9 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
     out_of = (q < lower) | (q > upper) if len(t) else np.zeros((1, sim.model.nv), dtype=bool)
     joint_numbers = [j + 1 for j in sim.robot.active_joints]
     after = err_mm[t >= AFTER_S - 1e-9]
+    q_deg = np.rad2deg(q) if len(t) else np.zeros((1, sim.model.nv))
+    traj = sim.trajectory
+    peak_speed = min(traj.speed, traj.length / traj.ramp) if isinstance(traj, Line) and traj.ramp > 0 else None
     effort = sim.model.effortLimit
     objective = sim.params.objective
     return {
@@ -305,6 +308,11 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
         "collision": bool(sim.collisions > 0 or (len(t) and bool((dist <= 0.0).any()))),
         "joint_limit_hit": bool(out_of.any()),
         "joints_at_limit": [joint_numbers[i] for i in np.nonzero(out_of.any(axis=0))[0]],
+        "q_range_deg": {
+            f"q{j}": [_r(lo, 2), _r(hi, 2)]
+            for j, lo, hi in zip(joint_numbers, q_deg.min(axis=0), q_deg.max(axis=0), strict=True)
+        },
+        "line_peak_speed": peak_speed,
         "torque_over_limit": bool(len(t) and (np.abs(tau) > effort).any()),
         "diverged": diverged,
         "simulated_s": _r(sim.t, 4),
@@ -568,10 +576,10 @@ def planar_two_obstacles(opts: Options) -> Experiment:
     specs = []
     for m in methods:
         if m == "escape-velocity":
-            specs.append(replace(ev, joint_limits=opts.joint_limits))
+            specs.append(replace(ev, joint_limits=opts.joint_limits, csv_rate=50.0))
         else:
             gain = matched_gain("planar", controller, m, target)
-            specs.append(replace(ev, label=m, method=m, gain=gain, joint_limits=opts.joint_limits))
+            specs.append(replace(ev, label=m, method=m, gain=gain, joint_limits=opts.joint_limits, csv_rate=50.0))
     results = run_batch(specs, opts.jobs, opts.progress, "6.1")
     params = {
         **opts.params(),
@@ -618,7 +626,7 @@ def sweep_vm(opts: Options) -> Experiment:
     vms = opts.vm or PAPER_VM
     lam = float(_one("lambda", opts.lam, 1.0))
     speed = float(_one("speed", opts.speed, 0.06))
-    specs = [replace(_benchmark_spec(opts, f"vm_{v:g}", "escape-velocity", v, lam, speed), csv_rate=50.0) for v in vms]
+    specs = [replace(_benchmark_spec(opts, f"vm_{v:g}", "escape-velocity", v, lam, speed), csv_rate=25.0) for v in vms]
     results = run_batch(specs, opts.jobs, opts.progress, "Fig. 16")
     return Experiment("sweep-vm", _benchmark_params(opts, v_m=list(vms), **{"lambda": lam}, speed=speed), results)
 
@@ -629,7 +637,7 @@ def sweep_speed(opts: Options) -> Experiment:
     v_m = float(_one("vm", opts.vm, 5.0))
     lam = float(_one("lambda", opts.lam, 1.0))
     speeds = opts.speed or PAPER_SPEEDS
-    specs = [replace(_benchmark_spec(opts, f"speed_{s:g}", method, v_m, lam, s), csv_rate=50.0) for s in speeds]
+    specs = [replace(_benchmark_spec(opts, f"speed_{s:g}", method, v_m, lam, s), csv_rate=25.0) for s in speeds]
     results = run_batch(specs, opts.jobs, opts.progress, "Fig. 17")
     params = _benchmark_params(opts, method=method, v_m=v_m, **{"lambda": lam}, speed=list(speeds))
     return Experiment("sweep-speed", params, results)
@@ -684,7 +692,7 @@ def sweep_lambda(opts: Options) -> Experiment:
                 v_ref=min(v_ref, V_M_MAX),
                 d_ref=d_planar,
                 joint_limits=opts.joint_limits,
-                csv_rate=50.0,
+                csv_rate=25.0,
                 extra=(("part", "planar"),),
             )
         )
@@ -706,7 +714,7 @@ def sweep_lambda(opts: Options) -> Experiment:
                     d_ref=d_bench,
                     speed=speed,
                     joint_limits=opts.joint_limits,
-                    csv_rate=20.0,
+                    csv_rate=10.0,
                     extra=(("part", "threshold"), ("clearance_mm", opts.clearance_mm)),
                 )
             )
@@ -855,9 +863,16 @@ def main(args: argparse.Namespace) -> int:
         out = args.out or Path("out")
         t0 = time.perf_counter()
         walls = {}
+        tables = []
         for name in EXPERIMENTS:
-            walls[name] = run_experiment(name, opts, out / name)["wall_s"]
+            summary = run_experiment(name, opts, out / name)
+            walls[name] = summary["wall_s"]
+            tables.append(table(summary))
+            for key in ("planar_balance", "threshold"):
+                if key in summary:
+                    tables.append(f"{key}:\n" + "\n".join(json.dumps(row) for row in summary[key]))
         total = time.perf_counter() - t0
+        (out / "tables.txt").write_text("\n\n".join(tables) + "\n")
         info = {
             "experiments": walls,
             "total_wall_s": round(total, 1),

@@ -475,6 +475,8 @@ class SimThread:
                 try:
                     self._take_slots()
                     self.core.reset()
+                    if self._failure is not None:  # the failure paused the loop: run again
+                        self._paused = False
                     self._failure = None
                 except Exception as exc:
                     log.error("reset failed:\n%s", traceback.format_exc())

@@ -125,13 +125,15 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "v_m": (0.0, 100.0, "m/s"),
     "length_scale": (0.005, 2.0, "m"),
     "match_distance": (0.01, 0.5, "m"),
-    "kp": (1.0, 2000.0, "1/s^2"),
-    "kv": (1.0, 1000.0, "1/s"),
-    "kn": (0.0, 1000.0, "1/s"),
+    "kp": (1.0, 20000.0, "1/s^2"),
+    "kv": (1.0, 5000.0, "1/s"),
+    "kn": (0.0, 5000.0, "1/s"),
     "damping": (0.0, 0.5, "m"),
     "task_speed": (0.01, 0.5, "m/s"),
 }
-"""Valid range and unit of every numeric setting: the page's sliders clamp to these."""
+"""Valid range and unit of every numeric setting: the page's sliders clamp to these. The gain
+ranges deliberately include unstable values (e.g. Kv > ~2000 1/s at dt = 1 ms): the loop then
+stops with SimulationDiverged and the page offers a reset."""
 OPEN_LOW: frozenset[str] = frozenset()
 
 

@@ -140,6 +140,7 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         dismiss_notifications(page)
         # Make the obstacle easy to see for the pixel check: radius 0.05 m.
         set_number(page, "obstacle radius [m]", 0.05, lambda: app.sim.latest.obstacles[0].radius == 0.05)
+        page.mouse.move(200, 200)
         time.sleep(1.0)
         png = shots / "page.png"
         page.screenshot(path=str(png))
@@ -153,8 +154,8 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         assert app.settings.v_m == 5.0
         assert app.core.main.params.objective.v_m == 5.0
         # Out of range: clamped to the range, and the page says why.
-        set_number(page, "Kp [1/s²]", 50000)
-        wait_until(lambda: app.sim.latest.settings.kp == 2000.0, 5, "Kp clamped to 2000")
+        set_number(page, "Kp [1/s²]", 90000)
+        wait_until(lambda: app.sim.latest.settings.kp == 20000.0, 5, "Kp clamped to 20000")
         set_number(page, "Kp [1/s²]", 200)
         wait_until(lambda: app.sim.latest.settings.kp == 200.0, 5, "Kp back to 200")
 
@@ -207,6 +208,7 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         assert clearance[-1] > 0.03, f"clearance did not recover: {clearance[-1] * 1000:.1f} mm"
         assert error.max() < 0.005, f"tip stopped tracking: {error.max() * 1000:.2f} mm"
         page.locator("label", has_text="show link capsules").first.click()
+        page.mouse.move(200, 200)
         time.sleep(1.0)
         page.screenshot(path=str(shots / "avoiding.png"))
 
@@ -214,7 +216,10 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         choose(page, "compare with", "reciprocal")
         wait_until(lambda: app.sim.latest.ghost is not None, 5, "ghost arm")
         page.wait_for_function("!!window.__viserMutable.nodeRefFromName['/ghost/visual/link_1/link_2']")
-        time.sleep(1.5)
+        click_button(page, "Reset")  # both arms start at q0 with the obstacle in the forearm
+        wait_until(lambda: app.sim.latest.ghost is not None and app.sim.latest.main.t > 1.5, 30, "1.5 s of both arms")
+        page.mouse.move(200, 200)
+        time.sleep(0.5)
         page.screenshot(path=str(shots / "compare.png"))
         rows = app.core.history.rows(20)
         assert np.isfinite(rows[:, app.core.history.index["ghost_error_m"]]).all()

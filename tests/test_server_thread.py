@@ -1,0 +1,242 @@
+"""The simulation thread and its core: lifecycle, timing, parameter latency, faults, tasks."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from app.sim_thread import HISTORY_EVERY, SimCore, SimThread
+from app.tasks import SCENES, Obstacle, PhaseShifted, Settings, make_task, retime
+from robot.errors import InvalidParameter, SimulationDiverged
+from robot.objectives import EscapeVelocity, MinDistance, ReciprocalDistance, SquaredDistance
+from robot.trajectory import Line
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.005)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture
+def thread(robot: Any) -> Any:
+    th = SimThread(SimCore(robot, Settings(), SCENES["paper-6.2"].obstacles))
+    yield th
+    th.stop()
+
+
+def test_starts_pauses_resumes_resets_and_stops_within_1s(thread: SimThread) -> None:
+    thread.start()
+    wait_until(lambda: thread.latest.main.t > 0.2, 10, "0.2 s simulated")
+    assert thread.status.running and thread.alive
+    thread.pause()
+    wait_until(lambda: thread.status.paused, 2, "paused")
+    t_paused = thread.latest.main.t
+    time.sleep(0.2)
+    assert thread.latest.main.t == t_paused  # no step while paused
+    thread.step(7)
+    wait_until(lambda: thread.latest.main.steps == round(t_paused / 1e-3) + 7, 2, "7 single steps")
+    thread.resume()
+    wait_until(lambda: thread.latest.main.t > t_paused + 0.1, 5, "running again")
+    thread.reset()
+    wait_until(lambda: thread.latest.main.t < t_paused, 2, "reset to t = 0")
+    assert len(thread.core.history) <= 0.2 / (HISTORY_EVERY * 1e-3) + 5
+    t0 = time.perf_counter()
+    assert thread.stop(timeout=1.0)
+    assert time.perf_counter() - t0 < 1.0
+    assert not thread.alive
+    assert not thread.latest.status.running
+
+
+def test_locked_to_wall_clock_never_ahead(thread: SimThread) -> None:
+    wall0 = time.perf_counter()
+    thread.start()
+    time.sleep(1.5)
+    sim_t, wall = thread.latest.main.t, time.perf_counter() - wall0
+    # Locked to the clock: never ahead of real time (one tick of slack), and on this
+    # machine at least half of it (two cores shared with the rest of the suite).
+    assert sim_t <= wall + 0.01
+    assert sim_t > 0.5 * wall
+    st = thread.status
+    assert 0.5 < st.rtf <= 1.05
+    assert_allclose(st.loop_hz, st.rtf * 1000.0, rtol=0.05)
+
+
+def test_parameter_change_applies_within_50ms_of_simulated_time(thread: SimThread) -> None:
+    thread.start()
+    wait_until(lambda: thread.latest.main.t > 0.1, 10, "running")
+    for v_m in (5.0, 12.5, 0.5):
+        t_asked = thread.latest.main.t  # published at most one batch (4 ms) ago
+        thread.set_settings(replace(thread.latest.settings, v_m=v_m))
+        pub = wait_until(lambda v=v_m: (p := thread.latest).settings.v_m == v and p, 2, f"v_m = {v_m}")
+        assert pub.main.t - t_asked <= 0.05
+        assert thread.core.main.params.objective.v_m == v_m
+
+
+def test_slow_steps_run_slower_than_real_time_and_say_so(robot: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    core = SimCore(robot, Settings(), ())
+    real_step = core.step
+
+    def slow_step() -> None:
+        real_step()
+        time.sleep(0.002)  # a 2 ms step cannot keep a 1 kHz loop
+
+    monkeypatch.setattr(core, "step", slow_step)
+    th = SimThread(core)
+    th.start()
+    try:
+        time.sleep(1.5)
+        st = th.status
+        assert not st.realtime
+        assert st.rtf < 0.6
+        assert st.dropped_s > 0.3
+        assert st.step_us > 2000
+    finally:
+        t0 = time.perf_counter()
+        assert th.stop(timeout=1.0)
+        assert time.perf_counter() - t0 < 1.0
+
+
+def test_exception_in_step_is_caught_logged_shown_and_reset_recovers(
+    robot: Any, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    core = SimCore(robot, Settings(), ())
+    real_step = core.step
+    calls = {"n": 0}
+
+    def faulty_step() -> None:
+        calls["n"] += 1
+        if calls["n"] == 200:
+            raise ZeroDivisionError("injected fault")
+        real_step()
+
+    monkeypatch.setattr(core, "step", faulty_step)
+    th = SimThread(core)
+    with caplog.at_level(logging.ERROR, logger="lwa4_avoid.sim"):
+        th.start()
+        wait_until(lambda: th.status.failure is not None, 5, "the failure to be reported")
+    try:
+        assert th.status.failure == "ZeroDivisionError: injected fault"
+        assert th.status.paused and th.alive
+        assert th.latest.main.steps == 199  # the state stopped at the last good step
+        assert any("Traceback" in r.getMessage() and "injected fault" in r.getMessage() for r in caplog.records)
+        th.resume()  # a failure is not resumed, only reset
+        time.sleep(0.1)
+        assert th.latest.main.steps == 199
+        th.reset()
+        wait_until(lambda: th.status.failure is None and th.latest.main.steps > 50, 5, "running after reset")
+    finally:
+        assert th.stop()
+
+
+def test_unstable_gains_pause_with_a_message_not_nan(robot: Any) -> None:
+    # Kv = 2500 1/s at dt = 1 ms: kv * dt > 2, the explicit task-space loop diverges.
+    core = SimCore(robot, Settings(kv=2500.0, task="hold"), SCENES["paper-6.1"].obstacles)
+    th = SimThread(core)
+    th.start()
+    try:
+        wait_until(lambda: th.status.failure is not None, 20, "divergence to be detected")
+        assert th.status.failure.startswith("SimulationDiverged: closed loop diverged")
+        assert th.latest.main.t < 0.1
+        assert np.isfinite(th.latest.main.q).all() and np.isfinite(th.latest.main.tau).all()
+        th.set_settings(Settings(task="hold"))
+        th.reset()
+        wait_until(lambda: th.status.failure is None and th.latest.main.t > 0.2, 10, "recovered")
+    finally:
+        th.stop()
+
+
+def test_core_raises_diverged_for_unstable_gains(robot: Any) -> None:
+    core = SimCore(robot, Settings(kv=2500.0, task="hold"), SCENES["paper-6.1"].obstacles)
+    with pytest.raises(SimulationDiverged, match="closed loop diverged"):
+        core.run_steps(2000)
+    assert core.main.t < 0.1  # caught within 100 ms of simulated time
+    assert np.isfinite(core.main.q).all()
+
+
+# ---------------------------------------------------------------------------- settings
+def test_settings_name_the_parameter_and_its_range() -> None:
+    for name, bad in (
+        ("v_m", math.nan),
+        ("kp", -1.0),
+        ("kv", math.inf),
+        ("length_scale", 0.0),
+        ("task_speed", 9.0),
+        ("kv", 1e6),
+    ):
+        with pytest.raises(InvalidParameter, match=name):
+            replace(Settings(), **{name: bad})
+    with pytest.raises(InvalidParameter, match="method must be one of"):
+        Settings(method="nope")
+    with pytest.raises(InvalidParameter, match="obstacle radius"):
+        Obstacle((0.0, 0.0, 0.5), -0.1)
+
+
+@pytest.mark.parametrize("method", [ReciprocalDistance, MinDistance, SquaredDistance])
+def test_baseline_gain_matches_escape_speed_at_d_ref(method: type) -> None:
+    s = Settings(v_m=20.0, length_scale=0.2, match_distance=0.08)
+    obj = s.objective(method.name)
+    assert isinstance(obj, method)
+    d_ref = np.array([0.08])
+    expected = 20.0 * math.exp(-0.08 / 0.2)
+    assert_allclose(obj.escape_speed(d_ref), [expected], rtol=1e-12)
+    assert isinstance(s.objective(), EscapeVelocity)
+
+
+# ---------------------------------------------------------------------------- tasks
+@pytest.mark.parametrize("loop", [False, True])
+@pytest.mark.parametrize("t", [0.4, 3.0, 7.9, 10.3, 12.0])
+def test_retime_keeps_the_desired_point(loop: bool, t: float) -> None:
+    task = PhaseShifted(Line((0.49, 0.0, 0.78), speed=0.06, loop=loop), 0.25)
+    new = retime(task, t, 0.12)
+    assert new.line.speed == 0.12
+    assert_allclose(new.sample(t)[0], task.sample(t)[0], atol=1e-9)
+    # Afterwards the desired point moves at the new cruise speed (or ramps / stops at the end).
+    assert np.linalg.norm(new.sample(t + 0.01)[1]) <= 0.12 + 1e-9
+
+
+def test_task_change_starts_from_the_current_desired_point(robot: Any) -> None:
+    core = SimCore(robot, Settings(task="line"), ())
+    core.run_steps(3000)
+    x_d = core.main.trajectory.sample(core.main.t)[0]
+    for task in ("hold", "loop", "target", "line"):
+        core.apply(replace(core.settings, task=task))
+        assert_allclose(core.main.trajectory.sample(core.main.t)[0], x_d, atol=1e-9)
+    core.set_goal((0.3, 0.1, 0.7))
+    core.apply(replace(core.settings, task="target"))
+
+
+def test_ghost_runs_the_baseline_on_the_same_task_and_obstacles(robot: Any) -> None:
+    core = SimCore(robot, Settings(compare="reciprocal", task="hold"), SCENES["paper-6.1"].obstacles)
+    core.run_steps(1500)
+    assert core.ghost is not None
+    assert isinstance(core.ghost.params.objective, ReciprocalDistance)
+    assert_allclose(core.ghost.obstacles.centres, core.main.obstacles.centres)
+    # Same start, different sub-task: the arms part.
+    assert np.abs(core.ghost.q - core.main.q).max() > 1e-3
+    s = core.summary(1.0)
+    assert s["ghost_method"] == "reciprocal" and s["steps"] == 1500
+    assert s["sim_time_s"] == pytest.approx(1.5)
+    # The history holds both.
+    rows = core.history.rows()
+    assert len(rows) == 150
+    assert np.isfinite(rows[:, core.history.index["ghost_error_m"]]).all()
+    core.apply(replace(core.settings, compare="off"))
+    assert core.ghost is None
+
+
+def test_make_task_names() -> None:
+    with pytest.raises(InvalidParameter):
+        make_task("spiral", (0.0, 0.0, 0.5), 0.06)  # type: ignore[arg-type]
