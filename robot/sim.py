@@ -311,7 +311,7 @@ class Simulation:
                 is left as it was before the step.
         """
         if self.use_jit:
-            if self._fast is None:
+            if self._fast is None or self._fast.data is not self.data:
                 self._fast = fast.FastStep(self)
             if self._fast.accepts(self):
                 self._fast.step(self)

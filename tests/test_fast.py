@@ -386,3 +386,13 @@ def test_fresh_process_loads_the_compiled_kernels_from_the_cache(robot: robot_mo
     assert stats["jit"] is True
     assert all(n >= 1 for n in stats["hits"].values()), stats
     assert all(n == 0 for n in stats["misses"].values()), stats
+
+
+def test_replaced_pin_data_is_picked_up(robot: robot_model.RobotModel) -> None:
+    a, b = _both(robot, obstacles=PAPER_6_2, trajectory=paper_line(robot))
+    for sim in (a, b):
+        sim.run(0.05)
+        sim.data = robot.model.createData()  # the compiled step must not keep reading the old one
+        sim.run(0.05)
+    assert a._fast is not None and a._fast.data is a.data
+    assert_same_state(a, b)
