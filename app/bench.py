@@ -58,6 +58,8 @@ MATCH_DISTANCE = 0.1
 ESCAPE_LENGTH_SCALE = 0.1
 """Decay length of the escape velocity in the benchmark scenes [m]."""
 DEFAULT_OBSTACLES = (1, 10, 100)
+BLOCK = 100
+"""Steps timed back to back before as many kernel floors are."""
 
 
 @dataclass(frozen=True)
@@ -163,15 +165,19 @@ def time_case(
     step_ns = np.empty(steps)
     floor_ns = np.empty(steps)
     clock = time.perf_counter_ns
-    for i in range(steps):
-        t0 = clock()
-        step_all()
-        t1 = clock()
-        for sim, floor in zip(sims, floors, strict=True):
-            floor(sim.q, sim.v, sim.v)
-        t2 = clock()
-        step_ns[i] = t1 - t0
-        floor_ns[i] = t2 - t1
+    # Blocks of steps alternate with blocks of floors: both see the same machine load, and
+    # each runs with its own working set in cache, as it would in a loop of its own.
+    for start in range(0, steps, BLOCK):
+        block = range(start, min(start + BLOCK, steps))
+        for i in block:
+            t0 = clock()
+            step_all()
+            step_ns[i] = clock() - t0
+        for i in block:
+            t0 = clock()
+            for sim, floor in zip(sims, floors, strict=True):
+                floor(sim.q, sim.v, sim.v)
+            floor_ns[i] = clock() - t0
     step_med = float(np.median(step_ns)) / 1000.0
     floor_med = float(np.median(floor_ns)) / 1000.0
     dt_us = sims[0].params.dt * 1e6
