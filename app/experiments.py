@@ -255,7 +255,8 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
     """One ``runs[]`` entry of ``summary.json``.
 
     Keys: ``method``, ``v_m`` [m/s] (null for baselines), ``lambda`` [m], ``speed`` [m/s],
-    ``tracking_error_mm`` {``max``, ``after_4s_max``}, ``max_joint_speed`` [rad/s],
+    ``tracking_error_mm`` {``max``, ``after_4s_max``, ``settled_below_0_2_s``: time after which
+    the error stays below 0.2 mm}, ``max_joint_speed`` [rad/s],
     ``max_e_N`` [rad/s], ``collision``, ``wall_s``, ``distance_mm``
     {role: {``obstacle_j``: {``initial``, ``final``, ``min``}}} (surface distances [mm]), plus
     ``label``, ``scene``, ``gain``, ``v_ref``, ``initial_null_space_speed``, ``joint_limit_hit``,
@@ -284,6 +285,7 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
     out_of = (q < lower) | (q > upper) if len(t) else np.zeros((1, sim.model.nv), dtype=bool)
     joint_numbers = [j + 1 for j in sim.robot.active_joints]
     after = err_mm[t >= AFTER_S - 1e-9]
+    above = np.nonzero(err_mm > 0.2)[0]  # the paper's 0.2 mm bound
     q_deg = np.rad2deg(q) if len(t) else np.zeros((1, sim.model.nv))
     traj = sim.trajectory
     peak_speed = min(traj.speed, traj.length / traj.ramp) if isinstance(traj, Line) and traj.ramp > 0 else None
@@ -298,10 +300,12 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
         "v_ref": spec.v_ref,
         "gain": spec.gain if spec.method != "escape-velocity" else None,
         "speed": spec.speed if spec.scene == "benchmark" else 0.0,
+        "compensation": spec.controller.compensation,
         "initial_null_space_speed": _r(ns0, 6),
         "tracking_error_mm": {
             "max": _r(err_mm.max(), 5) if len(t) else None,
             "after_4s_max": _r(after.max(), 5) if len(after) else None,
+            "settled_below_0_2_s": _r(t[above[-1] + 1], 3) if len(above) and above[-1] + 1 < len(t) else None,
         },
         "max_joint_speed": _r(np.abs(v).max(), 4) if len(t) else None,
         "max_e_N": _r(rec.view("e_N").max(), 5) if len(t) else None,
@@ -324,10 +328,13 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
 
 
 def time_series(spec: RunSpec, sim: Simulation) -> tuple[dict[str, FloatArray], list[str]]:
-    """Recorded signals subsampled to ``spec.csv_rate``, with CSV column names and units."""
+    """Recorded signals subsampled to ``spec.csv_rate`` (plus the last row), with CSV column names."""
     rec = sim.recorder
     every = max(round(1.0 / (spec.csv_rate * spec.dt)), 1)
-    sl = slice(0, None, every)
+    n = len(rec)
+    sl = np.arange(0, n, every)
+    if n and sl[-1] != n - 1:
+        sl = np.append(sl, n - 1)  # always keep the final state
     joints = [j + 1 for j in sim.robot.active_joints]
     series = {
         "t": rec.view("t")[sl],
@@ -613,7 +620,10 @@ def benchmark(opts: Options) -> Experiment:
     lam = float(_one("lambda", opts.lam, 1.0))
     speed = float(_one("speed", opts.speed, 0.06))
     spec = _benchmark_spec(opts, method, method, v_m, lam, speed)
-    results = run_batch([spec], opts.jobs, opts.progress, "6.2")
+    # The same run with the other choice of N in Eq. (11), for comparison (runs[1]).
+    other = "full" if opts.controller.compensation == "gravity" else "gravity"
+    alt = replace(spec, label=f"{method}_{other}", controller=replace(spec.controller, compensation=other))
+    results = run_batch([spec, alt], opts.jobs, opts.progress, "6.2")
     return Experiment(
         "benchmark", _benchmark_params(opts, method=method, v_m=v_m, **{"lambda": lam}, speed=speed), results
     )

@@ -82,8 +82,11 @@ def draw_planar(results: Sequence[RunResult], out: Path) -> None:
     _save(fig, out / "fig09_10_all_methods.png")
 
 
-def draw_benchmark(r: RunResult, out: Path) -> None:
-    """Figs. 11, 12, 13, 15 and the distance of every link to the obstacle."""
+def draw_benchmark(r: RunResult, out: Path, other: RunResult | None = None) -> None:
+    """Figs. 11, 12, 13, 15 and the distance of every link to the obstacle.
+
+    ``other``: the same run with the other compensation mode, drawn in Fig. 12 for comparison.
+    """
     s = r.series
     t = s["t"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -103,7 +106,11 @@ def draw_benchmark(r: RunResult, out: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     err = np.linalg.norm(s["x_d"] - s["x"], axis=1) * 1000.0
-    ax.plot(t, err, label="||x_d - x||")
+    ax.plot(t, err, label=f"||x_d - x||, N = {r.summary['compensation']}")
+    if other is not None:
+        so = other.series
+        err_o = np.linalg.norm(so["x_d"] - so["x"], axis=1) * 1000.0
+        ax.plot(so["t"], err_o, "--", label=f"||x_d - x||, N = {other.summary['compensation']}")
     ax.axhline(0.2, color="r", lw=0.8, ls=":", label="paper: 0.2 mm after 4 s")
     ax.axvline(4.0, color="grey", lw=0.6)
     ax.set_xlabel("time [s]")
@@ -181,7 +188,7 @@ def draw_sweep_lambda(results: Sequence[RunResult], tables: dict[str, Any], out:
         a1.plot(r.series["t"], d[:, 1], color=c, ls="--")
     a1.set_xlabel("time [s]")
     a1.set_ylabel("distance [mm] (solid do1, dashed do2)")
-    a1.legend(fontsize=7)
+    a1.legend(fontsize=7, loc="center right")
     a1.set_title("6.1 at the initial null-space speed of λ = 1 m, v_m = 20 m/s", fontsize=8)
     bal = tables.get("planar_balance", [])
     lams = [b["lambda"] for b in bal if b["abs_diff_final_mm"] is not None]
@@ -235,7 +242,7 @@ def draw(name: str, results: Sequence[RunResult], tables: dict[str, Any], out: P
     if name == "planar-two-obstacles":
         draw_planar(results, out)
     elif name == "benchmark":
-        draw_benchmark(results[0], out)
+        draw_benchmark(results[0], out, results[1] if len(results) > 1 else None)
     elif name == "sweep-vm":
         draw_sweep_vm(results, out)
     elif name == "sweep-speed":

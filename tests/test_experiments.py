@@ -115,14 +115,16 @@ def test_benchmark_tracking_error_after_4s_below_1mm(bench: tuple[dict[str, Any]
     assert link_two(r, 1)["initial"] == pytest.approx(100.27, abs=0.05)
 
 
-def test_benchmark_full_compensation_meets_the_papers_0_2_mm(tmp: Path, bench: tuple[dict[str, Any], Path]) -> None:
-    full, _ = run(tmp / "full", "benchmark", "--duration", "5", "--compensation", "full")
-    grav = bench[0]["runs"][0]["tracking_error_mm"]
-    err = full["runs"][0]["tracking_error_mm"]
-    # Gravity only (the paper's stated controller) misses 0.2 mm after 4 s; Coriolis included meets it.
+def test_benchmark_full_compensation_meets_the_papers_0_2_mm(bench: tuple[dict[str, Any], Path]) -> None:
+    grav_run, full_run = bench[0]["runs"]
+    assert (grav_run["compensation"], full_run["compensation"]) == ("gravity", "full")
+    grav, full = grav_run["tracking_error_mm"], full_run["tracking_error_mm"]
+    # Gravity only (the paper's stated controller) misses 0.2 mm after 4 s (settles ~0.6 s
+    # later); with Coriolis and centripetal terms the error stays below 0.2 mm after 4 s.
     assert grav["after_4s_max"] > 0.2
-    assert err["after_4s_max"] < 0.2
-    assert err["max"] < 1.0 < grav["max"]
+    assert 4.0 < grav["settled_below_0_2_s"] < 5.0
+    assert full["after_4s_max"] < 0.2
+    assert full["max"] < 1.0 < grav["max"]
 
 
 # --------------------------------------------------------------------- Figs. 16-17
@@ -243,9 +245,11 @@ def test_outputs_exist_and_parse(name: str, request: pytest.FixtureRequest) -> N
         rows = read_csv(out / "csv" / f"{r['label']}.csv")
         t = np.array([float(row["t_s"]) for row in rows])
         assert t[0] == 0.0 and (np.diff(t) > 0).all()
-        assert t[-1] == pytest.approx(r["simulated_s"], abs=0.06)
-        d0 = float(rows[0]["d_upper_arm_obstacle_1_mm"])
-        assert d0 == pytest.approx(link_two(r, 1)["initial"], abs=1e-3)
+        assert t[-1] == pytest.approx(r["simulated_s"] - 1e-3, abs=1e-6)  # last recorded step
+        d = np.array([float(row["d_upper_arm_obstacle_1_mm"]) for row in rows])
+        assert d[0] == pytest.approx(link_two(r, 1)["initial"], abs=1e-3)
+        assert d[-1] == pytest.approx(link_two(r, 1)["final"], abs=1e-3)
+        assert d.min() >= link_two(r, 1)["min"] - 1e-3
         err = np.array([float(row["error_mm"]) for row in rows])
         assert err.max() <= r["tracking_error_mm"]["max"] + 1e-5
 
