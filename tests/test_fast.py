@@ -258,14 +258,20 @@ def test_damped_pseudo_inverse_near_a_singularity_matches_numpy_path(robot: robo
     assert_same_state(a, b)
 
 
-def test_kernel_outputs_equal_numpy_controller_at_random_states(robot: robot_model.RobotModel) -> None:
+@pytest.mark.parametrize("axes", [(0, 1, 2), (0, 2), (1,)])
+def test_kernel_outputs_equal_numpy_controller_at_random_states(
+    robot: robot_model.RobotModel, axes: tuple[int, ...]
+) -> None:
     rng = np.random.default_rng(7)
     model = robot.model
+    params = SimParams(controller=ctl.ControllerParams(task_axes=axes))
+    damped = 0
     for trial in range(20):
-        q = rng.uniform(-2.0, 2.0, model.nq) if trial else np.zeros(model.nq)
+        # Trial 0: the arm straight up (singular, fully damped); trial 1: close to it.
+        q = rng.uniform(-2.0, 2.0, model.nq) if trial > 1 else rng.normal(0.0, 1e-3 * trial, model.nq)
         v = rng.normal(0.0, 1.0, model.nv)
         obs = Obstacles.of(rng.uniform([-0.6, -0.6, 0.0], [0.6, 0.6, 1.0], (5, 3)), rng.uniform(0, 0.05, 5))
-        sims = _both(robot, obstacles=obs, q0=q)
+        sims = _both(robot, params=params, obstacles=obs, q0=q)
         d_fk = model.createData()
         pin.framesForwardKinematics(model, d_fk, q)
         x_goal = tuple(d_fk.oMf[robot.tool_frame_id].translation + rng.normal(0.0, 0.01, 3))
@@ -275,6 +281,9 @@ def test_kernel_outputs_equal_numpy_controller_at_random_states(robot: robot_mod
             sim.step()
             sim.step()  # the second step uses gdot
         assert_same_state(*sims, atol=1e-8)
+        damped += sims[0].snapshot().lambda2 > 0.0
+    if 2 in axes:  # the straight arm cannot move its tip along z: damped
+        assert damped >= 1
 
 
 def test_unknown_objective_takes_numpy_path(robot: robot_model.RobotModel) -> None:
