@@ -1,0 +1,29 @@
+# lwa4-avoid: the interactive server in a slim Python image.
+#   docker build -t lwa4-avoid .
+#   docker run --rm -p 8080:8080 lwa4-avoid                       # http://127.0.0.1:8080
+#   docker run --rm lwa4-avoid serve --headless-steps 5000        # CI: JSON summary, exit 0
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /src
+COPY pyproject.toml README.md ./
+COPY robot ./robot
+COPY app ./app
+RUN pip install . \
+    && useradd --create-home --uid 1000 lwa4 \
+    && mkdir -p /data \
+    && chown lwa4 /data
+
+# Exports (CSV, .viser recordings) land in /data/out/exports; mount a volume there to keep them.
+WORKDIR /data
+USER lwa4
+EXPOSE 8080
+# Exec form: the server is PID 1 and gets SIGTERM from `docker stop` (it stops within 1 s).
+ENTRYPOINT ["lwa4-avoid"]
+# Inside a container the server must listen on all interfaces to be reachable through -p;
+# publish it on the host's loopback only (-p 127.0.0.1:8080:8080) unless you mean to share it.
+CMD ["serve", "--host", "0.0.0.0"]
