@@ -315,6 +315,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.steps < 10 or args.warmup < 0:
         raise InvalidParameter(f"--steps must be >= 10 and --warmup >= 0, got {args.steps}, {args.warmup}")
+    if not 0 <= args.seed < 2**63:
+        raise InvalidParameter(f"--seed must be in [0, 2^63), got {args.seed}")
     if any(not 0 <= n <= 200 for n in args.obstacles):
         raise InvalidParameter(f"--obstacles must be in [0, 200], got {args.obstacles}")
     use_jit = fast.jit_requested() and not args.numpy

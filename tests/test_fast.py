@@ -14,6 +14,7 @@ import os
 import subprocess
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -405,3 +406,41 @@ def test_replaced_pin_data_is_picked_up(robot: robot_model.RobotModel) -> None:
         sim.run(0.05)
     assert a._fast is not None and a._fast.data is a.data
     assert_same_state(a, b)
+
+
+# --------------------------------------------------------------------------- the bench command
+def test_bench_writes_consistent_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from app import cli
+
+    out = tmp_path / "bench.json"
+    argv = ["bench", "--steps", "40", "--warmup", "5", "--obstacles", "0", "3", "--objectives", "reciprocal"]
+    assert cli.main([*argv, "--arms", "1", "2", "--no-paper-run", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["machine"]["cores"] == os.cpu_count()
+    cases = res["cases"]
+    assert [(c["obstacles"], c["objective"], c["arms"]) for c in cases] == [
+        (0, "reciprocal", 1),
+        (0, "escape-velocity+reciprocal", 2),
+        (3, "reciprocal", 1),
+        (3, "escape-velocity+reciprocal", 2),
+    ]
+    for c in cases:
+        assert 0 < c["floor_us_median"] and c["step_us_median"] <= c["step_us_p90"]
+        assert c["ratio"] == pytest.approx(c["step_us_median"] / c["floor_us_median"], rel=0.02)
+        assert c["realtime_factor"] == pytest.approx(1000.0 / c["step_us_median"], rel=0.02)
+        assert c["jit"] is True and c["steps"] == 40
+    assert "RT @1kHz" in capsys.readouterr().out
+
+
+def test_bench_obstacles_are_seeded_and_clear_of_the_arm(robot: robot_model.RobotModel) -> None:
+    from app import bench
+
+    a, b = bench.bench_obstacles(robot, 50, seed=4), bench.bench_obstacles(robot, 50, seed=4)
+    assert_allclose(a.centres, b.centres, atol=0)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot_model.q0_of(robot))
+    pa, pb = segment_endpoints(data, robot)
+    d = capsule_sphere(pa, pb, R_LINK, a.centres, a.radii).d
+    assert d.min() >= bench.START_CLEARANCE
+    assert (a.centres >= bench.WORKSPACE_LO).all() and (a.centres <= bench.WORKSPACE_HI).all()
+    assert not np.allclose(bench.bench_obstacles(robot, 50, seed=5).centres, a.centres)
