@@ -304,10 +304,13 @@ def run_summary(spec: RunSpec, sim: Simulation, wall_s: float, diverged: str | N
         "initial_null_space_speed": _r(ns0, 6),
         "tracking_error_mm": {
             "max": _r(err_mm.max(), 5) if len(t) else None,
+            "t_max_s": _r(t[err_mm.argmax()], 3) if len(t) else None,
             "after_4s_max": _r(after.max(), 5) if len(after) else None,
             "settled_below_0_2_s": _r(t[above[-1] + 1], 3) if len(above) and above[-1] + 1 < len(t) else None,
         },
         "max_joint_speed": _r(np.abs(v).max(), 4) if len(t) else None,
+        "max_joint_speed_t_s": _r(t[np.abs(v).max(axis=1).argmax()], 3) if len(t) else None,
+        "max_e_N_after_0_5s": _r(rec.view("e_N")[t > 0.5].max(), 5) if (t > 0.5).any() else None,
         "max_e_N": _r(rec.view("e_N").max(), 5) if len(t) else None,
         "collision": bool(sim.collisions > 0 or (len(t) and bool((dist <= 0.0).any()))),
         "joint_limit_hit": bool(out_of.any()),
