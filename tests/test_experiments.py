@@ -271,3 +271,18 @@ def test_bad_options_exit_2(argv: list[str], tmp: Path) -> None:
         cli.main([*argv, "--out", str(tmp / "bad"), "--quiet"])
     assert exc.value.code == 2
     assert not (tmp / "bad" / "summary.json").exists()
+
+
+def test_run_all_writes_every_experiment(tmp: Path) -> None:
+    out = tmp / "all"
+    argv = ["run", "all", "--duration", "0.3", "--lambda", "1", "--vref", "5", "--jobs", "1", "--quiet"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    info = json.loads((out / "all.json").read_text())
+    assert set(info["experiments"]) == set(FIGURES)
+    assert info["total_wall_s"] >= sum(info["experiments"].values()) - 1.0
+    for name, pngs in FIGURES.items():
+        summary = json.loads((out / name / "summary.json").read_text())
+        assert summary["experiment"] == name
+        assert all(r["simulated_s"] == pytest.approx(0.3) for r in summary["runs"])
+        assert all((out / name / png).stat().st_size > 5000 for png in pngs)
+    assert "planar_balance" in (out / "tables.txt").read_text()
