@@ -122,17 +122,13 @@ def test_bench_refuses_malformed_arguments(args: list[str], capsys: pytest.Captu
 
 
 @pytest.mark.skipif(not HAVE_BENCH, reason="app.bench (lwa4-avoid bench) is not in this build")
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="app.bench passes --seed to np.random.default_rng unchecked: a negative seed ends in a "
-    "ValueError traceback instead of an InvalidParameter naming --seed",
-)
-def test_bench_refuses_a_negative_seed(capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("seed", ["-1", str(2**63)])
+def test_bench_refuses_a_seed_out_of_range(seed: str, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["bench", "--no-paper-run", "--steps", "10", "--warmup", "0", "--obstacles", "1"]
-    argv += ["--objectives", "escape-velocity", "--arms", "1", "--seed", "-1"]
+    argv += ["--objectives", "escape-velocity", "--arms", "1", f"--seed={seed}"]
     code, err = _exit_of(argv, capsys)
-    assert code == 2 and "seed" in err
+    assert code == 2
+    assert err == f"lwa4-avoid bench: error: --seed must be in [0, 2^63), got {seed}\n"
 
 
 # ---------------------------------------------------------------- the wiring of cli.main
