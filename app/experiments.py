@@ -39,6 +39,7 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 from tqdm import tqdm
 
 from robot import controller as ctl
@@ -48,7 +49,7 @@ from robot.distances import subtask_vector
 from robot.errors import InvalidParameter, SimulationDiverged, check_range
 from robot.objectives import METHODS, EscapeVelocity, Objective, ReferencedEscapeVelocity, make_objective
 from robot.sim import Obstacles, SimParams, Simulation
-from robot.trajectory import Line
+from robot.trajectory import Line, Trajectory
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -152,19 +153,21 @@ def build_simulation(spec: RunSpec) -> Simulation:
     params = SimParams(
         controller=spec.controller, objective=make_run_objective(spec), dt=spec.dt, joint_limits=spec.joint_limits
     )
-    sim = Simulation(robot, params, scene_obstacles(spec.scene), record_capacity=2)
+    obstacles = scene_obstacles(spec.scene)
+    hold = Simulation(robot, params, obstacles, record_capacity=1).trajectory  # holds the tip at q0
+    trajectory: Trajectory = hold
     if spec.scene == "benchmark":
-        sim.trajectory = Line(tuple(sim.trajectory.point), speed=spec.speed)  # type: ignore[attr-defined]
-    n_steps = round(run_duration(spec, sim) / spec.dt)
-    return Simulation(robot, params, sim.obstacles, sim.trajectory, record_capacity=max(n_steps, 1) + 1, record_every=1)
+        trajectory = Line(tuple(hold.point), speed=spec.speed)  # type: ignore[attr-defined]
+    n_steps = round(run_duration(spec, trajectory) / spec.dt)
+    return Simulation(robot, params, obstacles, trajectory, record_capacity=max(n_steps, 1) + 1, record_every=1)
 
 
-def run_duration(spec: RunSpec, sim: Simulation) -> float:
-    """Simulated time of a run [s]."""
+def run_duration(spec: RunSpec, trajectory: Trajectory) -> float:
+    """Simulated time of a run [s]: the spec's, else the line's end + 2 s, else the 6.1 default."""
     if spec.duration is not None:
         return spec.duration
-    if isinstance(sim.trajectory, Line):
-        return sim.trajectory.duration + 2.0
+    if isinstance(trajectory, Line):
+        return trajectory.duration + 2.0
     return PLANAR_DURATION
 
 
@@ -176,8 +179,6 @@ def desc_roles() -> list[str]:
 def initial_pairs(scene: Scene) -> FloatArray:
     """Link-obstacle surface distances at q0, ``(n_links, n_obs)`` [m]."""
     sim = Simulation(scene_robot(scene), SimParams(), scene_obstacles(scene), record_capacity=1)
-    import pinocchio as pin
-
     pin.framesForwardKinematics(sim.model, sim.data, sim.q)
     return sim.distances().d
 
@@ -223,7 +224,7 @@ def simulate(spec: RunSpec, progress: bool = False) -> RunResult:
         progress: Show a progress bar over simulated time (for single long runs).
     """
     sim = build_simulation(spec)
-    duration = run_duration(spec, sim)
+    duration = run_duration(spec, sim.trajectory)
     n_steps = round(duration / spec.dt)
     objective = sim.params.objective
     ns0 = null_space_speed(spec.scene, spec.controller, objective)

@@ -73,11 +73,15 @@ def test_planar_initial_distances_match_the_paper(planar: tuple[dict[str, Any], 
 
 
 def test_planar_methods_start_at_equal_null_space_speed(planar: tuple[dict[str, Any], Path]) -> None:
-    summary, _ = planar
+    summary, out = planar
     speeds = [r["initial_null_space_speed"] for r in summary["runs"]]
     assert {r["method"] for r in summary["runs"]} == METHOD_NAMES
     assert_allclose(speeds, speeds[0], rtol=1e-4)
     assert speeds[0] > 0.1  # rad/s: the sub-task actually moves the arm
+    # Independent check by the controller itself: at rest, e_N of Eq. (12) is (I - J+J) g.
+    for r in summary["runs"]:
+        e_N0 = float(read_csv(out / "csv" / f"{r['label']}.csv")[0]["e_N_rad_s"])
+        assert e_N0 == pytest.approx(r["initial_null_space_speed"], rel=1e-5)
 
 
 def test_reciprocal_ends_with_link_two_closer_to_obstacle_two(planar: tuple[dict[str, Any], Path]) -> None:
