@@ -15,6 +15,8 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from robot import controller as ctl
@@ -334,6 +336,46 @@ def test_geometry_cases_give_finite_distances_directions_and_g(robot: RobotModel
     assert_allclose(d["radius zero next to a radius 0.1"][:, 0] - 0.1, d["radius zero next to a radius 0.1"][:, 1])
     assert (d["far away"] > 170.0).all()
     assert (d["big sphere swallowing the arm"] < -1.0).all()
+
+
+@settings(max_examples=60, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), on_link=st.booleans())
+def test_distance_identities_hold_for_any_configuration_and_placement(
+    robot: RobotModel, seed: int, on_link: bool
+) -> None:
+    # Random q over the full joint range; obstacles anywhere in a box around the arm, or
+    # (on_link) exactly on the link axes, where the escape direction has to be chosen.
+    rng = np.random.default_rng(seed)
+    model, data = robot.model, robot.model.createData()
+    q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit)
+    pin.computeJointJacobians(model, data, q)
+    pin.framesForwardKinematics(model, data, q)
+    a, b = segment_endpoints(data, robot)
+    n = 12
+    if on_link:
+        k, s = rng.integers(0, 4, n), rng.uniform(0.0, 1.0, n)
+        centres = a[k] + s[:, None] * (b[k] - a[k])
+    else:
+        centres = rng.uniform((-1.0, -1.0, -0.5), (1.0, 1.0, 1.5), (n, 3))
+    radii = rng.uniform(0.0, 0.1, n) * rng.integers(0, 2, n)  # half of them points
+    pairs = capsule_sphere(a, b, desc.CAPSULE_RADIUS, centres, radii)
+    assert np.isfinite(pairs.d).all() and np.isfinite(pairs.p_link).all()
+    assert_allclose(np.linalg.norm(pairs.u, axis=-1), 1.0, atol=1e-12)
+    # p_link lies on the capsule surface, at |d + r| from the obstacle centre, along u.
+    offset = pairs.p_link - centres[None, :, :]
+    assert_allclose(np.linalg.norm(offset, axis=-1), np.abs(pairs.d + radii[None, :]), atol=1e-12)
+    # No point of a link axis is closer to an obstacle than the reported distance (sampled).
+    t = np.linspace(0.0, 1.0, 201)
+    for li in range(4):
+        pts = a[li] + t[:, None] * (b[li] - a[li])
+        brute = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=-1).min(axis=0)
+        assert (brute - desc.CAPSULE_RADIUS - radii >= pairs.d[li] - 1e-12).all()
+        assert (brute - desc.CAPSULE_RADIUS - radii <= pairs.d[li] + 5e-3).all()  # 201 samples
+    for objective in OBJECTIVES:
+        g = subtask_vector(data, robot, pairs, objective.escape_speed(pairs.d))
+        assert np.isfinite(g).all()
+    if on_link:
+        assert (pairs.d.min(axis=0) <= -desc.CAPSULE_RADIUS - radii + 1e-12).all()
 
 
 def test_direction_on_the_axis_is_perpendicular_to_the_link(robot: RobotModel) -> None:
