@@ -122,7 +122,7 @@ def draw_benchmark(r: RunResult, out: Path, other: RunResult | None = None) -> N
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     for i in range(s["v"].shape[1]):
-        ax.plot(t, s["v"][:, i], label=f"q{i + 1}")
+        ax.plot(t, s["v"][:, i], label=rf"$\dot q_{i + 1}$")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("joint velocity [rad/s]")
     ax.legend(ncol=4, fontsize=7)
