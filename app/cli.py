@@ -2,8 +2,8 @@
 
 Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
 ``main(args) -> int``; this file only wires them. Bad parameters end with a clear message
-and exit status 2, a diverged simulation with its message and status 1, Ctrl+C with status
-130: never a traceback.
+and exit status 2, a diverged simulation or a file-system error with its message and status
+1, Ctrl+C with status 130: never a traceback.
 """
 
 from __future__ import annotations
@@ -57,6 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(1, f"lwa4-avoid {args.command}: simulation diverged: {exc}\n")
     except KeyboardInterrupt:
         parser.exit(130, f"lwa4-avoid {args.command}: interrupted\n")
+    except OSError as exc:  # an output folder that is a file, no permission, disk full
+        parser.exit(1, f"lwa4-avoid {args.command}: error: {exc}\n")
     return 0
 
 

@@ -98,6 +98,18 @@ def test_run_with_unstable_gains_reports_the_divergence(tmp_path: Path, capsys: 
     assert len(series) >= 1 and np.isfinite(series).all()
 
 
+@pytest.mark.skipif(not HAVE_RUN, reason="app.experiments (lwa4-avoid run) is not in this build")
+def test_run_into_a_file_instead_of_a_folder_ends_with_a_message(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("keep me\n")
+    code, err = _exit_of(["run", "benchmark", "--duration", "0.01", "--out", str(blocker), "--quiet"], capsys)
+    assert code == 1
+    assert err.startswith("lwa4-avoid run: error: [Errno 17] File exists:"), err
+    assert blocker.read_text() == "keep me\n"
+
+
 BENCH_BAD = [
     (["--steps", "5"], "--steps must be >= 10"),
     (["--warmup", "-1"], "--warmup >= 0"),
@@ -148,6 +160,8 @@ def fake_subcommand(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
             raise SimulationDiverged("closed loop diverged at t = 0.123 s")
         if what == "interrupt":
             raise KeyboardInterrupt
+        if what == "oserror":
+            raise PermissionError(13, "Permission denied", "/forbidden")
         if what == "bug":
             raise ZeroDivisionError("a bug")
         return 0
@@ -165,6 +179,7 @@ def fake_subcommand(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
         ("invalid", 2, "lwa4-avoid fake: error: gain must be in [0, 1], got 2\n"),
         ("diverged", 1, "lwa4-avoid fake: simulation diverged: closed loop diverged at t = 0.123 s\n"),
         ("interrupt", 130, "lwa4-avoid fake: interrupted\n"),
+        ("oserror", 1, "lwa4-avoid fake: error: [Errno 13] Permission denied: '/forbidden'\n"),
     ],
 )
 def test_cli_turns_expected_failures_into_messages(
