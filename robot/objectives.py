@@ -167,7 +167,7 @@ class ReferencedEscapeVelocity:
 
     def __post_init__(self) -> None:
         check_range("v_ref", self.v_ref, 0.0, 1000.0, unit="m/s")
-        check_range("lambda", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
+        check_range("length_scale (lambda)", self.length_scale, 0.0, 100.0, lo_open=True, unit="m")
         check_range("d_ref", self.d_ref, 0.0, 10.0, unit="m")
         if self.d_ref / self.length_scale > 700.0:
             raise InvalidParameter("d_ref / lambda must be at most 700 (v_m would overflow)")

@@ -21,10 +21,17 @@ from numpy.testing import assert_allclose
 
 from robot import controller as ctl
 from robot import description as desc
+from robot import objectives as objectives_module
 from robot.distances import CoalDistances, capsule_sphere, segment_endpoints, subtask_vector
 from robot.errors import InvalidParameter, SimulationDiverged, check_point, check_range
 from robot.model import RobotModel
-from robot.objectives import EscapeVelocity, MinDistance, ReciprocalDistance, SquaredDistance
+from robot.objectives import (
+    EscapeVelocity,
+    MinDistance,
+    ReciprocalDistance,
+    ReferencedEscapeVelocity,
+    SquaredDistance,
+)
 from robot.sim import MAX_OBSTACLES, MAX_TASK_ERROR, Obstacles, SimParams, Simulation
 from robot.trajectory import Hold, Line, MovableTarget
 
@@ -51,6 +58,9 @@ SCALARS: list[tuple[str, Callable[[float], object], str, float, float, bool]] = 
     ("sigma_threshold", lambda x: ctl.ControllerParams(sigma_threshold=x), "sigma_threshold", 0.0, 1.0, False),
     ("v_m", lambda x: EscapeVelocity(v_m=x), "v_m", 0.0, 1000.0, False),
     ("length_scale", lambda x: EscapeVelocity(length_scale=x), "length_scale", 0.0, 100.0, True),
+    ("v_ref", lambda x: ReferencedEscapeVelocity(v_ref=x), "v_ref", 0.0, 1000.0, False),
+    ("referenced.length_scale", lambda x: ReferencedEscapeVelocity(length_scale=x), "length_scale", 0.0, 100.0, True),
+    ("d_ref", lambda x: ReferencedEscapeVelocity(d_ref=x), "d_ref", 0.0, 10.0, False),
     ("reciprocal.gain", lambda x: ReciprocalDistance(gain=x), "gain", 0.0, 1e6, False),
     ("reciprocal.d_min", lambda x: ReciprocalDistance(d_min=x), "d_min", 0.0, 1.0, True),
     ("min-distance.gain", lambda x: MinDistance(gain=x), "gain", 0.0, 1e6, False),
@@ -97,6 +107,37 @@ def test_range_bounds_themselves_are_accepted(
     factory(hi)
     if not lo_open:
         factory(lo)
+
+
+def _parameter_classes() -> list[type]:
+    """Every frozen parameter class of the library, objectives found by introspection."""
+    objectives = [
+        cls
+        for cls in vars(objectives_module).values()
+        if isinstance(cls, type) and dataclasses.is_dataclass(cls) and callable(getattr(cls, "escape_speed", None))
+    ]
+    return [ctl.ControllerParams, SimParams, Line, MovableTarget, *objectives]
+
+
+REQUIRED = {Line: {"start": START}, MovableTarget: {"start": START}}
+
+
+@pytest.mark.parametrize("cls", _parameter_classes(), ids=lambda c: c.__name__)
+def test_every_float_field_of_every_parameter_class_refuses_nan_and_inf(cls: type) -> None:
+    # Guards future fields too: a new float parameter without a range check fails here.
+    float_fields = [f.name for f in dataclasses.fields(cls) if f.init and f.type in ("float", float)]
+    assert float_fields, cls
+    for name in float_fields:
+        for bad in (math.nan, math.inf, -math.inf):
+            with pytest.raises(InvalidParameter) as info:
+                cls(**{**REQUIRED.get(cls, {}), name: bad})
+            assert str(info.value).startswith(name), str(info.value)
+
+
+def test_referenced_escape_velocity_refuses_an_overflowing_ratio() -> None:
+    with pytest.raises(InvalidParameter, match=r"d_ref / lambda must be at most 700"):
+        ReferencedEscapeVelocity(length_scale=1e-3, d_ref=1.0)
+    assert math.isfinite(ReferencedEscapeVelocity(length_scale=1e-3, d_ref=0.7).v_m)
 
 
 @pytest.mark.parametrize("value", ["200", None, True, 1j, [1.0, 2.0], np.array([1.0, 2.0])])
