@@ -137,20 +137,33 @@ class Panel:
             )
         with gui.add_folder("Run"):
             self.paused = gui.add_checkbox("pause", False)
-            self.paused.on_update(lambda ev: ev.client is not None and actions.pause(bool(self.paused.value)))
+            self.paused.on_update(self._pause_clicked)
             gui.add_button("Step 10 ms").on_click(lambda _: actions.step())
             gui.add_button("Reset").on_click(lambda _: actions.reset())
             gui.add_button("Restore defaults").on_click(lambda _: actions.restore_defaults())
         with gui.add_folder("Export"):
             csv = gui.add_button("Download CSV of this run")
-            csv.on_click(lambda ev: ev.client is not None and actions.download_csv(ev.client))
+            csv.on_click(self._csv_clicked)
             self.record_s = gui.add_slider("recording length [s]", 1.0, 20.0, 1.0, 5.0)
             rec = gui.add_button("Record the scene")
-            rec.on_click(lambda ev: ev.client is not None and actions.record(float(self.record_s.value), ev.client))
+            rec.on_click(self._record_clicked)
             self.export_note = gui.add_markdown("")
         with gui.add_folder("Plots"):
             self.plots = Plots(server)
         self.sync_obstacles(actions.obstacle_items())
+
+    # ------------------------------------------------------------------ buttons
+    def _pause_clicked(self, ev: viser.GuiEvent) -> None:
+        if ev.client is not None:
+            self.actions.pause(bool(self.paused.value))
+
+    def _csv_clicked(self, ev: viser.GuiEvent) -> None:
+        if ev.client is not None:
+            self.actions.download_csv(ev.client)
+
+    def _record_clicked(self, ev: viser.GuiEvent) -> None:
+        if ev.client is not None:
+            self.actions.record(float(self.record_s.value), ev.client)
 
     # ------------------------------------------------------------------ builders
     def _slider(self, name: str, settings: Settings) -> None:
@@ -193,8 +206,8 @@ class Panel:
                 self._show_obstacle(ob)
 
     def _show_obstacle(self, ob: Obstacle) -> None:
-        self.obs_x.value, self.obs_y.value, self.obs_z.value = ob.centre
-        self.obs_r.value = ob.radius
+        for h, v in zip((self.obs_x, self.obs_y, self.obs_z, self.obs_r), (*ob.centre, ob.radius), strict=True):
+            _set(h, v)
 
     def _edit_obstacle(self, ev: viser.GuiEvent) -> None:
         if ev.client is None:
@@ -226,7 +239,7 @@ class Panel:
             select = current if any(u == current for u, _ in items) else (items[0][0] if items else None)
         if tuple(self.selected.options) != labels:
             self.selected.options = labels
-        self.selected.value = f"#{select}" if select is not None else "none"
+        _set(self.selected, f"#{select}" if select is not None else "none")
         for u, ob in items:
             if u == select:
                 self._show_obstacle(ob)
@@ -239,7 +252,7 @@ class Panel:
     def show_settings(self, s: Settings) -> None:
         """Put every control to the values of ``s`` (after restore defaults or a refusal)."""
         for name, h in self.handles.items():
-            h.value = getattr(s, name)
+            _set(h, getattr(s, name))
 
     def update_status(self, pub: Published) -> None:
         st, m = pub.status, pub.main
@@ -270,11 +283,20 @@ class Panel:
         self.failure.visible = failed
         self.failure_reset.visible = failed
         if self.paused.value != st.paused:
-            self.paused.value = st.paused
+            _set(self.paused, st.paused)
+
+
+def _set(handle: Any, value: object) -> None:
+    """Set a GUI value from the server side (fires callbacks with ``event.client`` None)."""
+    handle.value = value
 
 
 def _mm(d: FloatArray) -> str:
     return f"{float(d.min()) * 1000:.1f} mm" if d.size else "—"
+
+
+_SCALES: dict[str, Any] = {"x": {"time": False}}
+"""The x axis is simulated time in seconds, not a date."""
 
 
 class Plots:
@@ -294,20 +316,26 @@ class Plots:
             for r, c in zip(roles, LINK_COLOURS, strict=True)
         ]
         self.distance = gui.add_uplot(
-            z * (1 + 2 * len(roles)), tuple(dist_series), title="clearance to the nearest obstacle [mm]", aspect=1.6
+            z * (1 + 2 * len(roles)),
+            tuple(dist_series),
+            title="clearance to the nearest obstacle [mm]",
+            aspect=1.6,
+            scales=_SCALES,
         )
         pair = [
             {"label": "t [s]"},
             {"label": "main", "stroke": "#d62728", "width": 1.5},
             {"label": "ghost", "stroke": "#1f77b4", "width": 1, "dash": (4, 4), "show": False},
         ]
-        self.error = gui.add_uplot(z * 3, tuple(pair), title="tracking error ||e|| [mm]", aspect=1.6)
-        self.e_n = gui.add_uplot(z * 3, tuple(pair), title="null-space error ||e_N|| [rad/s]", aspect=1.6)
+        self.error = gui.add_uplot(z * 3, tuple(pair), title="tracking error ||e|| [mm]", aspect=1.6, scales=_SCALES)
+        self.e_n = gui.add_uplot(
+            z * 3, tuple(pair), title="null-space error ||e_N|| [rad/s]", aspect=1.6, scales=_SCALES
+        )
         tau_series: list[Any] = [{"label": "t [s]"}]
         tau_series += [{"label": f"τ{j + 1}", "stroke": c, "width": 1} for j, c in enumerate(JOINT_COLOURS)]
         tau_series += [{"label": "limit", "stroke": "#000000", "width": 1, "dash": (6, 3)}]
         self.torque = gui.add_uplot(
-            z * (2 + len(JOINT_COLOURS)), tuple(tau_series), title="|torque| / limit [%]", aspect=1.6
+            z * (2 + len(JOINT_COLOURS)), tuple(tau_series), title="|torque| / limit [%]", aspect=1.6, scales=_SCALES
         )
         self._ghost_shown = False
         self._effort = np.array(desc.JOINT_EFFORT)

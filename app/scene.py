@@ -281,7 +281,7 @@ class SceneView:
             d = np.minimum(d, pub.ghost.d)
         if d.shape[1] != len(uids):
             return  # obstacles changed after this snapshot; next frame
-        hit = (d <= 0.0).any(axis=0)
+        hit: npt.NDArray[np.bool_] = np.asarray(np.asarray(d <= 0.0).any(axis=0), dtype=bool)
         for j, uid in enumerate(uids):
             node = self._obstacle_nodes.get(uid)
             if node is None or self._colliding.get(uid) == bool(hit[j]):

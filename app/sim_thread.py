@@ -29,11 +29,13 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from app.tasks import Obstacle, PhaseShifted, Settings, make_task, retime
+from robot.errors import SimulationDiverged
 from robot.model import RobotModel
 from robot.sim import Obstacles, Simulation, Snapshot
 from robot.trajectory import Hold, Line, MovableTarget, Trajectory
@@ -249,7 +251,10 @@ class SimCore:
         main, ghost = self.main, self.ghost
         main.step()
         if ghost is not None:
-            ghost.step()
+            try:
+                ghost.step()
+            except SimulationDiverged as exc:
+                raise SimulationDiverged(f"ghost arm ({self.settings.compare}): {exc}") from exc
         st = self.stats
         st.steps += 1
         rec = main.recorder
@@ -280,10 +285,10 @@ class SimCore:
         for _ in range(int(n)):
             self.step()
 
-    def summary(self, wall_s: float) -> dict[str, float | int | None]:
+    def summary(self, wall_s: float) -> dict[str, Any]:
         """The headless mode's JSON summary (distances in mm; None when there is no obstacle)."""
         st = self.stats
-        out: dict[str, float | int | None] = {
+        out: dict[str, Any] = {
             "steps": st.steps,
             "sim_time_s": round(self.main.t, 6),
             "wall_s": round(wall_s, 3),

@@ -49,11 +49,12 @@ def wait_until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
 
 
 @pytest.fixture(scope="module")
-def app(robot: Any) -> Iterator[Any]:
+def app(robot: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     from app.server import App
     from app.tasks import ServeOptions, Settings
 
-    a = App(ServeOptions(port=0, scene="paper-6.2", settings=Settings(task="line")), robot).start()
+    exports = str(tmp_path_factory.mktemp("exports"))
+    a = App(ServeOptions(port=0, scene="paper-6.2", export_dir=exports, settings=Settings(task="line")), robot).start()
     yield a
     assert a.close(timeout=1.0)
 
@@ -212,8 +213,10 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         time.sleep(1.0)
         page.screenshot(path=str(shots / "avoiding.png"))
 
-        # Compare mode: the ghost arm appears and feeds the plots.
-        choose(page, "compare with", "reciprocal")
+        # Compare mode: the ghost arm appears and feeds the plots. (Not the reciprocal method
+        # here: from this penetrating start its 1/d^2 speed diverges, which the thread tests
+        # cover.)
+        choose(page, "compare with", "min-distance")
         wait_until(lambda: app.sim.latest.ghost is not None, 5, "ghost arm")
         page.wait_for_function("!!window.__viserMutable.nodeRefFromName['/ghost/visual/link_1/link_2']")
         click_button(page, "Reset")  # both arms start at q0 with the obstacle in the forearm
@@ -221,6 +224,9 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         page.mouse.move(200, 200)
         time.sleep(0.5)
         page.screenshot(path=str(shots / "compare.png"))
+        page.get_by_text("tracking error ||e|| [mm]").first.scroll_into_view_if_needed()
+        time.sleep(1.0)  # plots refresh at 5 Hz
+        page.screenshot(path=str(shots / "plots.png"))
         rows = app.core.history.rows(20)
         assert np.isfinite(rows[:, app.core.history.index["ghost_error_m"]]).all()
     finally:
@@ -229,6 +235,8 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
 
 def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
     app.change(task="loop", compare="off")
+    app.reset()
+    wait_until(lambda: app.sim.status.failure is None and app.sim.latest.main.t > 0.2, 10, "running")
     first, second = open_page(browser, app), open_page(browser, app)
     try:
         wait_until(lambda: len(app.server.get_clients()) >= 2, 10, "two clients")
@@ -247,3 +255,39 @@ def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
         for p in (first, second):
             if not p.is_closed():
                 p.close()
+
+
+class _Downloads:
+    def __init__(self) -> None:
+        self.names: list[str] = []
+
+    def send_file_download(self, filename: str, content: bytes, **_: Any) -> None:
+        self.names.append(filename)
+
+
+def test_recording_plays_back_without_the_server(app: Any, browser: Any) -> None:
+    import functools
+    import http.server
+    import threading
+
+    app.change(task="loop", compare="off")
+    client = _Downloads()
+    app.record(2.0, client)
+    wait_until(lambda: client.names, 20, "the recording to finish")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(app.export_dir))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    page = browser.new_page(viewport=VIEWPORT)
+    try:
+        # A plain static file server: index.html (viser's client) plus the .viser file.
+        page.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?playbackPath={client.names[0]}")
+        page.wait_for_function("window.__viserTestpoints && window.__viserTestpoints.rendererInfo", timeout=30000)
+        page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{ARM_NODE!r}]", timeout=30000)
+        js = f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}].quaternion.toArray()"
+        q_a = np.array(page.evaluate(js))
+        time.sleep(0.8)
+        q_b = np.array(page.evaluate(js))
+        assert np.abs(q_a - q_b).max() > 1e-4, "the recording does not animate the arm"
+    finally:
+        page.close()
+        httpd.shutdown()

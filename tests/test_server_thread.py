@@ -240,3 +240,12 @@ def test_ghost_runs_the_baseline_on_the_same_task_and_obstacles(robot: Any) -> N
 def test_make_task_names() -> None:
     with pytest.raises(InvalidParameter):
         make_task("spiral", (0.0, 0.0, 0.5), 0.06)  # type: ignore[arg-type]
+
+
+def test_ghost_divergence_names_the_ghost(robot: Any) -> None:
+    # Reciprocal distance from a penetrating start: 1/d^2 at the d_min clamp is ~1e4 times the
+    # matched speed, and the ghost's loop diverges; the message says which arm.
+    ob = (Obstacle((0.276, 0.08, 0.676), 0.05),)
+    core = SimCore(robot, Settings(task="hold", length_scale=0.1, compare="reciprocal"), ob)
+    with pytest.raises(SimulationDiverged, match=r"^ghost arm \(reciprocal\): closed loop diverged"):
+        core.run_steps(500)
