@@ -272,7 +272,12 @@ class _ServerCore:
         self.core.reset()
 
     def buffers(self) -> dict[str, int]:
-        return {"history": self.core.history._data.nbytes} | _recorder_bytes(self.core.main, "main.")
+        h = self.core.history
+        data = getattr(h, "_data", None)  # the preallocated ring buffer, if it keeps that name
+        held = data.nbytes if isinstance(data, np.ndarray) else h.capacity * len(h.columns) * 8
+        # A row count above the capacity would mean the ring buffer grew: report it as such.
+        rows_over = max(len(h) - h.capacity, 0)
+        return {"history": held, "history rows over capacity": rows_over} | _recorder_bytes(self.core.main, "main.")
 
     def history_rows(self, last: int) -> FloatArray | None:
         return self.core.history.rows(last=last)
