@@ -7,6 +7,7 @@ thread calls :meth:`SceneView.update`.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -188,6 +189,7 @@ class SceneView:
         self.ghost_segments = scene.add_line_segments(
             "/pairs/ghost_segments", np.zeros((1, 2, 3)), (0, 0, 0), thickness=0.002, visible=False
         )
+        self._nodes_lock = threading.Lock()  # GUI threads add/remove, the updater recolours
         self._obstacle_nodes: dict[int, tuple[viser.TransformControlsHandle, viser.IcosphereHandle]] = {}
         self._obstacle_radius: dict[int, float] = {}
         self._colliding: dict[int, bool] = {}
@@ -196,6 +198,10 @@ class SceneView:
     # ------------------------------------------------------------------ obstacles
     def sync_obstacles(self, items: list[tuple[int, Obstacle]]) -> None:
         """Create, remove, move or resize obstacle nodes to match ``items`` ``[(uid, obstacle)]``."""
+        with self._nodes_lock:
+            self._sync_obstacles(items)
+
+    def _sync_obstacles(self, items: list[tuple[int, Obstacle]]) -> None:
         wanted = dict(items)
         for uid in list(self._obstacle_nodes):
             if uid not in wanted:
@@ -264,7 +270,8 @@ class SceneView:
                 self._set_segments(self.ghost_segments, gseg, grgb)
             else:
                 self.ghost_segments.visible = False
-            self._colour_obstacles(pub, uids)
+            with self._nodes_lock:
+                self._colour_obstacles(pub, uids)
             self.desired.position = pub.main.x_d
             self._update_task(pub)
 

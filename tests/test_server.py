@@ -264,7 +264,8 @@ def test_close_stops_everything_within_1s(robot: Any, tmp_path: Path) -> None:
     assert not a.sim.alive
 
 
-def test_sigterm_stops_the_server_within_1s(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_stops_the_server_within_1s(tmp_path: Path, signum: int) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
         [*LWA4, "serve", "--port", "0", "--export-dir", str(tmp_path)],
@@ -285,7 +286,7 @@ def test_sigterm_stops_the_server_within_1s(tmp_path: Path) -> None:
         assert "serving http://127.0.0.1:" in line, line
         time.sleep(0.5)
         t0 = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         rest, _ = proc.communicate(timeout=10)
         elapsed = time.monotonic() - t0
     finally:
