@@ -302,3 +302,53 @@ def test_signal_stops_the_server_within_1s(tmp_path: Path, signum: int) -> None:
 def test_invalid_scene_is_refused() -> None:
     with pytest.raises(InvalidParameter, match="scene must be one of"):
         ServeOptions(scene="moon")
+
+
+# ---------------------------------------------------------------------------- page actions
+def _wait(pred: Any, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out")
+        time.sleep(0.02)
+
+
+def test_add_resize_remove_up_to_24_obstacles(app: App) -> None:
+    app.load_scene("empty")
+    _wait(lambda: len(app.sim.latest.obstacles) == 0)
+    uids = [app.add_obstacle() for _ in range(24)]
+    assert None not in uids and len(set(uids)) == 24
+    assert app.add_obstacle() is None  # the 25th is refused
+    _wait(lambda: len(app.sim.latest.obstacles) == 24 and app.sim.latest.main.d.shape == (4, 24))
+    assert app.edit_obstacle(uids[0], (0.3, 0.0, 0.5), 0.12) is None
+    assert "obstacle radius" in (app.edit_obstacle(uids[0], (0.3, 0.0, 0.5), -1.0) or "")
+    assert "finite" in (app.edit_obstacle(uids[0], (float("nan"), 0.0, 0.5), 0.1) or "")
+    _wait(lambda: app.sim.latest.obstacles[0].radius == 0.12)
+    for uid in uids[:20]:
+        app.remove_obstacle(uid)  # type: ignore[arg-type]
+    _wait(lambda: len(app.sim.latest.obstacles) == 4 and app.sim.latest.main.d.shape == (4, 4))
+    assert app.sim.alive and app.sim.status.failure is None
+
+
+def test_preset_scene_and_restore_defaults(app: App) -> None:
+    app.change(v_m=3.0, kn=50.0)
+    app.load_scene("patient")
+    _wait(lambda: len(app.sim.latest.obstacles) == 8 and app.sim.latest.settings.task == "loop")
+    assert app.sim.latest.obstacles == SCENES["patient"].obstacles
+    assert app.settings.v_m == 3.0  # a preset changes obstacles and task, not the gains
+    app.restore_defaults()
+    _wait(lambda: app.sim.latest.settings == Settings(task=SCENES["paper-6.2"].task))
+
+
+def test_dragged_target_is_followed(app: App) -> None:
+    app.change(task="target")
+    _wait(lambda: app.sim.latest.settings.task == "target")
+    goal = (0.40, 0.10, 0.70)
+    app._target_dragged(goal)  # what the target's transform control calls
+    _wait(lambda: app.sim.latest.goal == goal)
+    t0 = app.sim.latest.main.t
+    _wait(lambda: app.sim.latest.main.t > t0 + 3.0, timeout=30)
+    # The desired point follows the goal through a 4 rad/s critically damped filter (~3 s to
+    # settle within a millimetre) and the tip tracks the desired point.
+    assert np.linalg.norm(app.sim.latest.main.x_d - np.array(goal)) < 0.005
+    assert np.linalg.norm(app.sim.latest.main.x - np.array(goal)) < 0.01
