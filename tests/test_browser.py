@@ -245,9 +245,14 @@ def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
         wait_until(lambda: len(app.server.get_clients()) == 1, 10, "one client left")
         steps0 = app.sim.latest.main.steps
         js = f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}].quaternion.toArray()"
-        q_a = np.array(second.evaluate(js))
+        n_nodes = "Object.keys(window.__viserMutable.nodeRefFromName).length"
+        second.evaluate(f"window.__armRef = window.__viserMutable.nodeRefFromName[{ARM_NODE!r}]")
+        q_a, count_a = np.array(second.evaluate(js)), second.evaluate(n_nodes)
         time.sleep(1.5)
-        q_b = np.array(second.evaluate(js))
+        q_b, count_b = np.array(second.evaluate(js)), second.evaluate(n_nodes)
+        # Poses change, nodes are not recreated.
+        assert count_a == count_b
+        assert second.evaluate(f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}] === window.__armRef")
         assert app.sim.latest.main.steps > steps0 + 300, "the simulation stopped"
         assert app.sim.alive
         assert np.abs(q_a - q_b).max() > 1e-4, "the remaining client stopped receiving poses"

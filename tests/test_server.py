@@ -352,3 +352,10 @@ def test_dragged_target_is_followed(app: App) -> None:
     # settle within a millimetre) and the tip tracks the desired point.
     assert np.linalg.norm(app.sim.latest.main.x_d - np.array(goal)) < 0.005
     assert np.linalg.norm(app.sim.latest.main.x - np.array(goal)) < 0.01
+
+
+def test_scene_updater_sends_30_frames_per_second(app: App) -> None:
+    f0, t0 = app.frames_sent, time.perf_counter()
+    time.sleep(2.0)
+    rate = (app.frames_sent - f0) / (time.perf_counter() - t0)
+    assert 20.0 < rate <= 31.0  # 30 Hz target; never more
