@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from robot import objectives as obj_module
 from robot.distances import COINCIDENT_EPS, PairDistances
 from robot.objectives import EscapeVelocity, MinDistance, Objective, ReciprocalDistance, SquaredDistance
 
@@ -54,12 +55,12 @@ try:  # numba is a declared dependency; the numpy path runs without it.
 except ImportError:  # pragma: no cover - exercised only on installs without numba
     _HAVE_NUMBA = False
 
-OBJ_ESCAPE, OBJ_RECIPROCAL, OBJ_MIN, OBJ_SQUARED = 0, 1, 2, 3
+OBJ_ESCAPE, OBJ_RECIPROCAL, OBJ_MIN, OBJ_SQUARED, OBJ_REFERENCED = 0, 1, 2, 3, 4
 """Objective codes understood by :func:`control_kernel`."""
 
 # Layout of the controller parameter vector ``prm`` passed to control_kernel.
-P_KP, P_KV, P_KN, P_DAMPING, P_SIGMA, P_DT, P_OBJ, P_OBJ_A, P_OBJ_B, P_LINK_RADIUS = range(10)
-N_PRM = 10
+P_KP, P_KV, P_KN, P_DAMPING, P_SIGMA, P_DT, P_OBJ, P_OBJ_A, P_OBJ_B, P_OBJ_C, P_LINK_RADIUS = range(11)
+N_PRM = 11
 # Layout of the scalar output vector ``scal`` of control_kernel.
 S_LAMBDA2, S_SIGMA_MIN, S_ERROR = range(3)
 N_SCAL = 3
@@ -75,20 +76,23 @@ def jit_requested(env: bool = True) -> bool:
     return not env or os.environ.get("LWA4_NO_JIT", "").strip().lower() not in ("1", "true", "yes", "on")
 
 
-def objective_code(objective: Objective) -> tuple[int, float, float] | None:
-    """``(code, a, b)`` for the objectives the kernel knows, ``None`` for any other.
+def objective_code(objective: Objective) -> tuple[int, float, float, float] | None:
+    """``(code, a, b, c)`` for the objectives the kernel knows, ``None`` for any other.
 
     Exact type checks: a subclass may override ``escape_speed`` and must take the numpy path.
     """
     t = type(objective)
     if t is EscapeVelocity:
-        return OBJ_ESCAPE, float(objective.v_m), float(objective.length_scale)
+        return OBJ_ESCAPE, float(objective.v_m), float(objective.length_scale), 0.0
     if t is ReciprocalDistance:
-        return OBJ_RECIPROCAL, float(objective.gain), float(objective.d_min)
+        return OBJ_RECIPROCAL, float(objective.gain), float(objective.d_min), 0.0
     if t is MinDistance:
-        return OBJ_MIN, float(objective.gain), 0.0
+        return OBJ_MIN, float(objective.gain), 0.0, 0.0
     if t is SquaredDistance:
-        return OBJ_SQUARED, float(objective.gain), 0.0
+        return OBJ_SQUARED, float(objective.gain), 0.0, 0.0
+    if t is getattr(obj_module, "ReferencedEscapeVelocity", None):
+        o = objective
+        return OBJ_REFERENCED, float(o.v_ref), float(o.length_scale), float(o.d_ref)  # type: ignore[attr-defined]
     return None
 
 
@@ -99,10 +103,12 @@ def _jit(fn):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def _escape_speed(code: int, a: float, b: float, d: float) -> float:
-    """``s(d)`` of :mod:`robot.objectives`, one pair."""
+def _escape_speed(code: int, a: float, b: float, c: float, d: float) -> float:
+    """``s(d)`` of :mod:`robot.objectives`, one pair; ``(a, b, c)`` from :func:`objective_code`."""
     if code == OBJ_ESCAPE:
         return a * math.exp(-max(d, 0.0) / b)
+    if code == OBJ_REFERENCED:
+        return a * math.exp(-(max(d, 0.0) - c) / b)
     if code == OBJ_RECIPROCAL:
         dc = max(d, b)
         return a / (dc * dc)
@@ -291,7 +297,7 @@ def control_kernel(
         f0 = f1 = f2 = 0.0
         t0 = t1 = t2 = 0.0
         for j in range(n_obs):
-            s = _escape_speed(code, prm[P_OBJ_A], prm[P_OBJ_B], pairs[k, j, 0])
+            s = _escape_speed(code, prm[P_OBJ_A], prm[P_OBJ_B], prm[P_OBJ_C], pairs[k, j, 0])
             w0, w1, w2 = s * pairs[k, j, 4], s * pairs[k, j, 5], s * pairs[k, j, 6]
             p0, p1, p2 = pairs[k, j, 1], pairs[k, j, 2], pairs[k, j, 3]
             f0 += w0

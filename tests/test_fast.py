@@ -27,7 +27,14 @@ from robot import fast
 from robot import model as robot_model
 from robot.distances import CoalDistances, capsule_sphere, segment_endpoints
 from robot.errors import SimulationDiverged
-from robot.objectives import EscapeVelocity, MinDistance, Objective, ReciprocalDistance, SquaredDistance
+from robot.objectives import (
+    EscapeVelocity,
+    MinDistance,
+    Objective,
+    ReciprocalDistance,
+    ReferencedEscapeVelocity,
+    SquaredDistance,
+)
 from robot.sim import Obstacles, SimParams, Simulation
 from robot.trajectory import Hold, Line, Trajectory
 
@@ -169,6 +176,13 @@ CASES = {
     "full-min-distance": (
         "robot",
         SimParams(controller=ctl.ControllerParams(compensation="full"), objective=MinDistance(gain=0.5)),
+        TWO_SPHERES,
+        "line",
+    ),
+    # Eq. (18) by its speed at a reference distance, short decay length.
+    "referenced-escape": (
+        "robot",
+        SimParams(objective=ReferencedEscapeVelocity(v_ref=0.5, length_scale=0.02, d_ref=0.1)),
         TWO_SPHERES,
         "line",
     ),
