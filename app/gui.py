@@ -179,6 +179,8 @@ class Panel:
             if ev.client is None:
                 return
             value, why = clamp_value(name, float(h.value))
+            if why is not None:
+                _set(h, value)  # show the clamped value in the slider and its number box
             err = self.actions.change(**{name: value})
             self.say(why or err)
 

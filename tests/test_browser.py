@@ -157,6 +157,8 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         # Out of range: clamped to the range, and the page says why.
         set_number(page, "Kp [1/s²]", 90000)
         wait_until(lambda: app.sim.latest.settings.kp == 20000.0, 5, "Kp clamped to 20000")
+        assert "must be in [1, 20000] 1/s^2: clamped to 20000" in app.panel.message.content
+        page.get_by_text("clamped to 20000").first.wait_for(timeout=5000)  # and the page shows it
         set_number(page, "Kp [1/s²]", 200)
         wait_until(lambda: app.sim.latest.settings.kp == 200.0, 5, "Kp back to 200")
 
