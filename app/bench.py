@@ -196,6 +196,70 @@ def time_case(
     }
 
 
+def time_server_core(
+    robot: robot_model.RobotModel, n_obstacles: int, steps: int, warmup: int, seed: int
+) -> dict[str, float | int | str]:
+    """``SimCore.step()`` of the server in compare mode (two arms, the loop task), vs two floors.
+
+    Uses the server's own settings (escape velocity with v_m scaled as in :func:`bench_objective`,
+    reciprocal ghost), so it includes everything the server's loop does per step except the
+    wall-clock pacing: both arms, the run statistics and the plotted history row.
+    """
+    from app.sim_thread import SimCore
+    from app.tasks import Obstacle, Settings
+
+    obstacles = bench_obstacles(robot, n_obstacles, seed)
+    f = min(1.0, 10.0 / max(n_obstacles, 1))
+    settings = Settings(v_m=20.0 * f, length_scale=ESCAPE_LENGTH_SCALE, task="loop", compare=ReciprocalDistance.name)
+    gui = tuple(
+        Obstacle(tuple(map(float, c)), float(r)) for c, r in zip(obstacles.centres, obstacles.radii, strict=True)
+    )
+    core = SimCore(robot, settings, gui)  # type: ignore[arg-type]
+    floors = [KernelFloor(robot, obstacles) for _ in range(2)]
+    resets = 0
+
+    def step() -> None:
+        nonlocal resets
+        try:
+            core.step()
+        except SimulationDiverged:
+            core.reset()
+            resets += 1
+
+    for _ in range(warmup):
+        step()
+    step_ns = np.empty(steps)
+    floor_ns = np.empty(steps)
+    clock = time.perf_counter_ns
+    for start in range(0, steps, BLOCK):
+        block = range(start, min(start + BLOCK, steps))
+        for i in block:
+            t0 = clock()
+            step()
+            step_ns[i] = clock() - t0
+        sims = core.sims()
+        for i in block:
+            t0 = clock()
+            for floor, sim in zip(floors, sims, strict=False):
+                floor(sim.q, sim.v, sim.v)
+            floor_ns[i] = clock() - t0
+    step_med = float(np.median(step_ns)) / 1000.0
+    floor_med = float(np.median(floor_ns)) / 1000.0
+    return {
+        "obstacles": n_obstacles,
+        "objective": f"server-core:{settings.method}+{settings.compare}",
+        "arms": 2,
+        "step_us_median": round(step_med, 2),
+        "step_us_p90": round(float(np.percentile(step_ns, 90)) / 1000.0, 2),
+        "floor_us_median": round(floor_med, 2),
+        "ratio": round(step_med / floor_med, 2),
+        "realtime_factor": round(core.main.params.dt * 1e6 / step_med, 1),
+        "steps": steps,
+        "diverged_resets": resets,
+        "jit": bool(core.main.use_jit),
+    }
+
+
 def paper_run(robot: robot_model.RobotModel, use_jit: bool) -> dict[str, float | bool]:
     """Wall time of ``Simulation.run`` for section 6.2 (the core of ``run benchmark``)."""
     t0 = time.perf_counter()
@@ -282,13 +346,13 @@ def cases_for(obstacle_counts: Sequence[int], objectives: Sequence[str], arms: S
 
 def format_table(rows: list[dict[str, float | int | str]]) -> str:
     head = (
-        f"{'obst':>4}  {'objective':<33} {'arms':>4}  {'step med':>8}  {'step p90':>8}  "
+        f"{'obst':>4}  {'objective':<40} {'arms':>4}  {'step med':>8}  {'step p90':>8}  "
         f"{'floor':>7}  {'ratio':>5}  {'RT @1kHz':>8}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['obstacles']:>4}  {r['objective']!s:<33} {r['arms']:>4}  {r['step_us_median']:>8.1f}  "
+            f"{r['obstacles']:>4}  {r['objective']!s:<40} {r['arms']:>4}  {r['step_us_median']:>8.1f}  "
             f"{r['step_us_p90']:>8.1f}  {r['floor_us_median']:>7.1f}  {r['ratio']:>5.2f}  {r['realtime_factor']:>8.1f}"
             + (f"   ({r['diverged_resets']} resets)" if r["diverged_resets"] else "")
         )
@@ -307,6 +371,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arms", type=int, nargs="+", choices=(1, 2), default=[1, 2], help="1 and/or 2 (compare mode)")
     parser.add_argument("--seed", type=int, default=0, help="obstacle placement seed")
     parser.add_argument("--numpy", action="store_true", help="time the numpy path (as LWA4_NO_JIT=1)")
+    parser.add_argument(
+        "--server-core", action="store_true", help="also time the server's SimCore.step (compare mode, two arms)"
+    )
     parser.add_argument("--no-paper-run", action="store_true", help="skip timing the section 6.2 run")
     parser.add_argument("--cold-start", action="store_true", help="also time a fresh process's first step")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the figures as JSON")
@@ -329,6 +396,12 @@ def main(args: argparse.Namespace) -> int:
     for case in cases_for(args.obstacles, args.objectives, args.arms):
         progress(f"  {case.obstacles} obstacles, {case.objective}, {case.arms} arm(s) ...")
         rows.append(time_case(robot, case, args.steps, args.warmup, args.seed, use_jit))
+    if args.server_core:
+        if not use_jit:
+            os.environ["LWA4_NO_JIT"] = "1"  # SimCore builds its simulations with the default
+        for n in args.obstacles:
+            progress(f"  {n} obstacles, server core (compare mode) ...")
+            rows.append(time_server_core(robot, n, args.steps, args.warmup, args.seed))
     print(format_table(rows))
     result: dict[str, object] = {"machine": info, "cases": rows}
     if not args.no_paper_run:
