@@ -74,6 +74,11 @@ class History:
     def __len__(self) -> int:
         return min(self._count, self.capacity)
 
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the preallocated buffer [bytes] (fixed: it never grows)."""
+        return int(self._data.nbytes)
+
     def rows(self, last: int | None = None) -> FloatArray:
         """The last ``last`` rows (all by default) in time order, copied."""
         with self._lock:

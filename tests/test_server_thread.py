@@ -229,9 +229,10 @@ def test_ghost_runs_the_baseline_on_the_same_task_and_obstacles(robot: Any) -> N
     s = core.summary(1.0)
     assert s["ghost_method"] == "reciprocal" and s["steps"] == 1500
     assert s["sim_time_s"] == pytest.approx(1.5)
-    # The history holds both.
+    # The history holds both, in a buffer that never grows.
     rows = core.history.rows()
     assert len(rows) == 150
+    assert core.history.nbytes == core.history.capacity * len(core.history.columns) * 8
     assert np.isfinite(rows[:, core.history.index["ghost_error_m"]]).all()
     core.apply(replace(core.settings, compare="off"))
     assert core.ghost is None
