@@ -387,6 +387,8 @@ def main(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
+    if options.port not in (0, app.port):
+        print(f"lwa4-avoid: port {options.port} is busy, using {app.port}", flush=True)
     print(f"lwa4-avoid: serving http://{options.host}:{app.port} (Ctrl+C to stop)", flush=True)
     try:
         while not stop.wait(0.2):
