@@ -302,7 +302,7 @@ class SceneView:
             if pub.path is not None:
                 self.path.points = np.array([pub.path], np.float32)
             self.path.visible = pub.path is not None
-        self.target.visible = pub.settings.task == "target"
-
-    def set_target(self, goal: tuple[float, float, float]) -> None:
-        self.target.position = goal
+        is_target = pub.settings.task == "target"
+        if is_target and not self.target.visible:
+            self.target.position = pub.goal  # the gizmo appears where the desired point is
+        self.target.visible = is_target

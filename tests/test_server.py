@@ -352,6 +352,22 @@ def test_dragged_target_is_followed(app: App) -> None:
     # settle within a millimetre) and the tip tracks the desired point.
     assert np.linalg.norm(app.sim.latest.main.x_d - np.array(goal)) < 0.005
     assert np.linalg.norm(app.sim.latest.main.x - np.array(goal)) < 0.01
+    _wait(lambda: app.view.target.visible)  # the draggable gizmo is shown for this task
+
+
+def test_out_of_reach_target_is_damped_and_flagged(app: App) -> None:
+    # 0.85 m from the shoulder, beyond the 0.727 m reach: the arm stretches out, J loses
+    # rank, the damped pseudo-inverse keeps everything finite and the page says so.
+    app.load_scene("empty")
+    app.change(task="target")
+    _wait(lambda: app.sim.latest.settings.task == "target" and not app.sim.latest.obstacles)
+    app._target_dragged((0.85, 0.0, 0.3))
+    _wait(lambda: app.sim.latest.main.lambda2 > 0.0, timeout=30)
+    m = app.sim.latest.main
+    assert m.sigma_min < app.settings.controller().sigma_threshold
+    assert np.isfinite(m.tau).all() and np.isfinite(m.q).all()
+    _wait(lambda: "near a singularity: pseudo-inverse damped" in app.panel.status.content)
+    assert app.sim.status.failure is None
 
 
 def test_scene_updater_sends_30_frames_per_second(app: App) -> None:
