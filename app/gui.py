@@ -10,7 +10,6 @@ those are ignored, so that syncing the panel never loops back.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -366,6 +365,3 @@ class Plots:
             )
             for h in (self.error, self.e_n):
                 h.series = (*h.series[:2], {**h.series[2], "show": ghost})
-
-
-Callback = Callable[..., None]

@@ -93,7 +93,7 @@ class Settings:
         if self.task not in TASKS:
             raise InvalidParameter(f"task must be one of {TASKS}, got {self.task!r}")
         for name, (lo, hi, unit) in RANGES.items():
-            check_range(name, getattr(self, name), lo, hi, lo_open=name in OPEN_LOW, unit=unit)
+            check_range(name, getattr(self, name), lo, hi, unit=unit)
         # The library checks the rest (compensation, objective gains) with its own messages.
         self.sim_params()
         if self.compare != "off":
@@ -134,12 +134,6 @@ RANGES: dict[str, tuple[float, float, str]] = {
 """Valid range and unit of every numeric setting: the page's sliders clamp to these. The gain
 ranges deliberately include unstable values (e.g. Kv > ~2000 1/s at dt = 1 ms): the loop then
 stops with SimulationDiverged and the page offers a reset."""
-OPEN_LOW: frozenset[str] = frozenset()
-
-
-def settings_from(base: Settings, **changes: object) -> Settings:
-    """``dataclasses.replace`` that names the parameter in its error (validated by the class)."""
-    return replace(base, **changes)  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------- scenes
