@@ -36,7 +36,7 @@ from robot.objectives import (
     SquaredDistance,
 )
 from robot.sim import Obstacles, SimParams, Simulation
-from robot.trajectory import Hold, Line, Trajectory
+from robot.trajectory import Hold, Line, MovableTarget, Trajectory
 
 pytestmark = pytest.mark.skipif(not fast.jit_requested(env=False), reason="numba not installed")
 
@@ -458,3 +458,31 @@ def test_bench_obstacles_are_seeded_and_clear_of_the_arm(robot: robot_model.Robo
     assert d.min() >= bench.START_CLEARANCE
     assert (a.centres >= bench.WORKSPACE_LO).all() and (a.centres <= bench.WORKSPACE_HI).all()
     assert not np.allclose(bench.bench_obstacles(robot, 50, seed=5).centres, a.centres)
+
+
+@pytest.mark.parametrize("limits", ["clamp", "flag"])
+def test_joint_limits_and_movable_target_agree(robot: robot_model.RobotModel, limits: str) -> None:
+    q0 = robot_model.q0_of(robot)
+    q0[6] = robot.model.upperPositionLimit[6] - 1e-3  # joint 7 just below its limit
+    params = SimParams(joint_limits=limits)  # type: ignore[arg-type]
+    sims = _both(robot, params=params, obstacles=TWO_SPHERES, q0=q0)
+    for sim in sims:
+        pin.framesForwardKinematics(sim.model, sim.data, q0)
+        start = tuple(sim.data.oMf[robot.tool_frame_id].translation)
+        sim.trajectory = MovableTarget(start)  # type: ignore[arg-type]
+        sim.v = np.zeros(7)
+        sim.v[6] = 3.0  # driving into the limit
+    flagged = 0
+    for k in range(200):
+        for sim in sims:
+            if k == 50:
+                sim.trajectory.goal = (0.3, 0.1, 0.7)  # type: ignore[attr-defined]
+            sim.step()
+        flagged += sims[0].snapshot().at_joint_limit
+        assert_same_state(*sims)
+    assert flagged >= 1
+    q7 = sims[0].recorder.view("q")[:, 6]
+    if limits == "clamp":
+        assert (q7 <= robot.model.upperPositionLimit[6]).all()
+    else:  # the paper applies no limits: the joint goes past it
+        assert q7.max() > robot.model.upperPositionLimit[6] + 1e-3
