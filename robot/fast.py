@@ -1,15 +1,16 @@
-"""Compiled hot path of one simulation step: the per-step algebra as two numba kernels.
+"""Compiled hot path of one simulation step: the per-step algebra as numba kernels.
 
 :meth:`robot.sim.Simulation.step` calls the C++ kernels of Pinocchio (joint Jacobians and
 their time variation, ``crba``, gravity or ``nonLinearEffects``, ``aba``) and, between them,
-the two functions of this module, which do everything else in one compiled pass each:
+the kernels of this module, which do everything else in one compiled pass each:
 
 * :func:`control_kernel` -- capsule-sphere distances of every link to every obstacle, escape
-  speeds (the four objectives of :mod:`robot.objectives`), the sub-task vector ``g`` of
+  speeds (the four objectives of :mod:`robot.objectives` and ``ReferencedEscapeVelocity``;
+  any other objective runs on the numpy path), the sub-task vector ``g`` of
   Eq. (17), the tool Jacobian and its time variation, the damped pseudo-inverse (Eq. 8),
   Eq. (12)-(13) and the computed torque of Eq. (11).
 * :func:`plant_kernel` -- the semi-implicit Euler update after ABA, the joint-limit and
-  divergence checks, collision bookkeeping and the recorder row.
+  divergence checks and the collision bookkeeping; :func:`record_kernel` -- the recorder row.
 
 They compute the same quantities as the numpy path (:mod:`robot.distances`,
 :mod:`robot.controller`), which stays the reference and the fallback; ``tests/test_fast.py``
