@@ -132,7 +132,13 @@ def pseudo_inverse(J: FloatArray, damping: float = 0.0, sigma_threshold: float =
     if sigma_min < sigma_threshold:
         lambda2 = (1.0 - (sigma_min / sigma_threshold) ** 2) * damping**2
     m = J.shape[0]
-    A_inv = np.linalg.solve(JJt + lambda2 * np.eye(m), np.eye(m))
+    A = JJt + lambda2 * np.eye(m)
+    try:
+        A_inv = np.linalg.solve(A, np.eye(m))
+    except np.linalg.LinAlgError:
+        # Exactly singular and undamped (damping or sigma_threshold set to 0): the
+        # Moore-Penrose inverse keeps the step finite; the UI reports sigma_min = 0.
+        A_inv = np.linalg.pinv(A)
     return PseudoInverse(J_pinv=J.T @ A_inv, A_inv=A_inv, lambda2=lambda2, sigma_min=sigma_min)
 
 

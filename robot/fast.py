@@ -586,8 +586,8 @@ class FastStep:
         self._pin = pin
         self._diverged = SimulationDiverged
         self._movable = MovableTarget
-        self._max_error = float(sim_module.MAX_TASK_ERROR)
         self._max_speed = float(sim_module.MAX_JOINT_SPEED)
+        self._error_bound = sim_module.error_bound
         self._link_radius = float(desc.CAPSULE_RADIUS)
         robot, model, data = sim.robot, sim.model, sim.data
         self.data = data  # keeps the memory behind the views below alive
@@ -723,7 +723,7 @@ class FastStep:
             self.clamp,
             sim._effort,
             tau,
-            self._max_error,
+            self._error_bound(x_d3),
             self._max_speed,
             err,
             pairs_buf,

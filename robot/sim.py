@@ -37,7 +37,26 @@ FloatArray = npt.NDArray[np.float64]
 MAX_OBSTACLES = 200
 """Upper bound on obstacles per simulation."""
 MAX_TASK_ERROR = 0.5
-"""Tip error beyond which the closed loop is declared diverged [m]."""
+"""Tip error beyond the unavoidable one (a goal out of reach) at which the closed loop is
+declared diverged [m]; see :func:`error_bound`."""
+SHOULDER = np.array([0.0, 0.0, desc.DH_D[0]])
+"""Centre of the shoulder (joints 1-2 axes crossing) [m]."""
+REACH = desc.DH_D[2] + desc.DH_D[4] + desc.TOOL_OFFSET
+"""Largest distance of the tip from the shoulder [m]."""
+
+
+def error_bound(x_d: FloatArray) -> float:
+    """Tip error [m] beyond which a step counts as diverged.
+
+    A goal outside the reachable ball (centre SHOULDER, radius REACH) leaves an error of at
+    least its distance to that ball, however well the loop behaves; only an error
+    MAX_TASK_ERROR beyond that gap is a divergence.
+    """
+    dx, dy, dz = float(x_d[0]), float(x_d[1]), float(x_d[2]) - desc.DH_D[0]
+    gap = math.sqrt(dx * dx + dy * dy + dz * dz) - REACH
+    return MAX_TASK_ERROR + (gap if gap > 0.0 else 0.0)
+
+
 MAX_JOINT_SPEED = 50.0
 """Joint speed beyond which the closed loop is declared diverged [rad/s]."""
 MAX_RECORD_ROWS = 2_000_000
@@ -224,9 +243,7 @@ class Simulation:
         self.model = robot.model
         self.data = robot.model.createData()
         self._params = params or SimParams()
-        self.q_init = (q0_of(robot) if q0 is None else np.array(q0, dtype=float)).copy()
-        if self.q_init.shape != (self.model.nq,) or not np.isfinite(self.q_init).all():
-            raise InvalidParameter(f"q0 must be {self.model.nq} finite joint angles")
+        self.q_init = q0_of(robot) if q0 is None else self._checked_q0(q0)
         self.obstacles = obstacles
         self.n_links = len(robot.segment_joint_ids)
         self.record_every = int(every)
@@ -249,10 +266,23 @@ class Simulation:
         p = self.data.oMf[self.robot.tool_frame_id].translation
         return Hold((float(p[0]), float(p[1]), float(p[2])))
 
+    def _checked_q0(self, q0: object) -> FloatArray:
+        try:
+            q = np.array(q0, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise InvalidParameter(f"q0 must be {self.model.nq} finite joint angles [rad], got {q0!r}") from None
+        if q.shape != (self.model.nq,) or not np.isfinite(q).all():
+            raise InvalidParameter(f"q0 must be {self.model.nq} finite joint angles [rad], got {q0!r}")
+        return q
+
     def reset(self, q0: FloatArray | None = None) -> None:
-        """Back to rest at the initial configuration, t = 0, recorder cleared."""
+        """Back to rest at the initial configuration, t = 0, recorder cleared.
+
+        Raises:
+            InvalidParameter: ``q0`` is not ``nq`` finite angles (the state is left as it was).
+        """
         if q0 is not None:
-            self.q_init = np.array(q0, dtype=float)
+            self.q_init = self._checked_q0(q0)
         self.q = self.q_init.copy()
         self.v = np.zeros(self.model.nv)
         self.t = 0.0
@@ -350,7 +380,7 @@ class Simulation:
         err = float(np.linalg.norm(out.e))
         if (
             not (np.isfinite(q_new).all() and np.isfinite(v_new).all() and np.isfinite(out.tau).all())
-            or err > MAX_TASK_ERROR
+            or err > error_bound(x_d3)
             or float(np.abs(v_new).max()) > MAX_JOINT_SPEED
         ):
             raise SimulationDiverged(

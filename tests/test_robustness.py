@@ -568,18 +568,7 @@ def test_joint_position_limits_are_clamped_or_flagged(new_sim: NewSim, robot: Ro
     _assert_state_finite(sim)
 
 
-NUMPY_SINGULAR = pytest.mark.xfail(
-    strict=True,
-    raises=np.linalg.LinAlgError,
-    reason="numpy path: controller.pseudo_inverse calls np.linalg.solve on J J^T + 0 I at an exact "
-    "singularity when damping = 0 (or sigma_threshold = 0): LinAlgError('Singular matrix') escapes "
-    "Simulation.step() instead of a bounded result or SimulationDiverged",
-)
-
-
-@pytest.mark.parametrize(
-    "use_jit", [pytest.param(True, id="compiled"), pytest.param(False, id="numpy", marks=NUMPY_SINGULAR)]
-)
+@pytest.mark.parametrize("use_jit", [pytest.param(True, id="compiled"), pytest.param(False, id="numpy")])
 @pytest.mark.parametrize("controller", [ctl.ControllerParams(damping=0.0), ctl.ControllerParams(sigma_threshold=0.0)])
 def test_undamped_settings_at_an_exact_singularity(
     robot: RobotModel, controller: ctl.ControllerParams, use_jit: bool
@@ -594,13 +583,6 @@ def test_undamped_settings_at_an_exact_singularity(
     _assert_state_finite(sim)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=SimulationDiverged,
-    reason="Simulation.step() declares divergence whenever the tip error exceeds MAX_TASK_ERROR = 0.5 m, "
-    "so a bounded, stretched arm whose goal is 0.5 m out of reach is stopped (SimulationDiverged at "
-    "t = 0.98 s) although nothing diverges",
-)
 def test_goal_far_outside_the_workspace_is_not_a_divergence(new_sim: NewSim, robot: RobotModel) -> None:
     sim = new_sim(robot, SimParams(), record_capacity=100)
     sim.trajectory = MovableTarget(sim.trajectory.point, goal=(1.5, 0.0, 0.3))
@@ -609,11 +591,6 @@ def test_goal_far_outside_the_workspace_is_not_a_divergence(new_sim: NewSim, rob
     assert np.abs(sim.v).max() < 15.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Simulation.reset(q0) stores q0 without the validation Simulation.__init__ applies: "
-    "a NaN configuration is accepted and the next step raises SimulationDiverged",
-)
 def test_reset_validates_its_configuration(robot: RobotModel) -> None:
     sim = Simulation(robot)
     with pytest.raises(InvalidParameter, match="q0 must be"):
