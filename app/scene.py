@@ -91,6 +91,22 @@ def pair_geometry(
     return seg, distance_rgb(dd, influence), arrows, int((dd <= 0).sum())
 
 
+def _matte(urdf: yourdfpy.URDF) -> None:
+    """Give every visual mesh a non-metallic PBR material of its URDF colour.
+
+    yourdfpy stores URDF material colours as plain face colours; glTF (what viser sends to the
+    browser) then defaults to ``metallicFactor = 1``, and a fully metallic surface renders
+    almost black without an environment map. A matte material keeps the LWA4's light-grey
+    modules light grey.
+    """
+    assert urdf.scene is not None
+    for mesh in urdf.scene.geometry.values():
+        rgba = np.asarray(mesh.visual.face_colors[0], dtype=np.uint8)
+        mesh.visual = trimesh.visual.TextureVisuals(
+            material=trimesh.visual.material.PBRMaterial(baseColorFactor=rgba, metallicFactor=0.0, roughnessFactor=0.55)
+        )
+
+
 class _Arm:
     """One drawn arm: the URDF meshes and the link capsules."""
 
@@ -98,6 +114,8 @@ class _Arm:
         urdf = yourdfpy.URDF.load(
             str(URDF_PATH), mesh_dir=str(Path(URDF_PATH).parent), build_collision_scene_graph=False
         )
+        if not ghost:
+            _matte(urdf)
         self.root = server.scene.add_frame(root, show_axes=False)
         self.urdf = ViserUrdf(server, urdf, root_node_name=root, mesh_color_override=GHOST_RGBA if ghost else None)
         self.robot = robot
