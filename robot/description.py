@@ -50,11 +50,12 @@ INERTIA_RADIUS = 0.06
 SHORT_CYLINDER = 0.06
 """Length of the cylinder that models a zero-length DH link at its joint [m]."""
 
-# Joint limits. Indicative values for the Schunk PRL+ rotary modules that make up the
-# 7-DoF LWA4 (PRL+ 120 at the shoulder, PRL+ 100 at the elbow, PRL+ 80 / 60 at the wrist),
-# rounded from the manufacturer's module catalogue: peak torque and no-load speed at the
-# output. The paper gives no limits and its simulation applies none; here the plant flags a
-# torque beyond them and clamps positions at them (see robot.sim).
+# Joint limits. The paper gives none and its simulation applies none. These are indicative
+# figures of the order of the Schunk PRL+ rotary modules that make up the 7-DoF LWA4 (PRL+ 120
+# at the shoulder, PRL+ 100 at the elbow, PRL+ 80 / 60 at the wrist): peak output torque and
+# output speed, rounded. They were not checked against a manufacturer datasheet here; treat
+# them as plausible bounds for flagging, not as the real arm's ratings. The plant flags a
+# torque beyond them and flags (or, with joint_limits="clamp", clamps) positions at them.
 JOINT_LOWER_DEG = (-170.0, -120.0, -170.0, -120.0, -170.0, -120.0, -170.0)
 """Lower position limits [deg]."""
 JOINT_UPPER_DEG = (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 170.0)
