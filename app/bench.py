@@ -71,6 +71,10 @@ class Case:
     arms: int
 
 
+MAX_STEPS = 1_000_000
+"""Upper bound on timed (and warm-up) steps per case: about a minute per case on the numpy path."""
+
+
 def bench_obstacles(robot: robot_model.RobotModel, n: int, seed: int) -> Obstacles:
     """``n`` seeded spheres in the workspace box, each at least START_CLEARANCE from the arm at q0."""
     rng = np.random.default_rng(seed)
@@ -380,8 +384,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.steps < 10 or args.warmup < 0:
-        raise InvalidParameter(f"--steps must be >= 10 and --warmup >= 0, got {args.steps}, {args.warmup}")
+    if not 10 <= args.steps <= MAX_STEPS or not 0 <= args.warmup <= MAX_STEPS:
+        raise InvalidParameter(
+            f"--steps must be in [10, {MAX_STEPS}] and --warmup in [0, {MAX_STEPS}], got {args.steps}, {args.warmup}"
+        )
     if not 0 <= args.seed < 2**63:
         raise InvalidParameter(f"--seed must be in [0, 2^63), got {args.seed}")
     if any(not 0 <= n <= 200 for n in args.obstacles):

@@ -111,8 +111,9 @@ def test_run_into_a_file_instead_of_a_folder_ends_with_a_message(
 
 
 BENCH_BAD = [
-    (["--steps", "5"], "--steps must be >= 10"),
-    (["--warmup", "-1"], "--warmup >= 0"),
+    (["--steps", "5"], "--steps must be in [10, 1000000]"),
+    (["--steps", "100000000"], "--steps must be in [10, 1000000]"),
+    (["--warmup", "-1"], "--warmup in [0, 1000000]"),
     (["--obstacles", "1000"], "--obstacles must be in [0, 200]"),
     (["--obstacles", "-1"], "--obstacles must be in [0, 200]"),
 ]
