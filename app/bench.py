@@ -143,6 +143,46 @@ class KernelFloor:
         pin.computeDistances(m, d, self.coal.geom_model, self.coal.geom_data, q)
 
 
+def _interleaved_timings(
+    step: Callable[[], None], floor: Callable[[], None], steps: int, warmup: int
+) -> tuple[FloatArray, FloatArray]:
+    """Warm both up, then time ``steps`` calls of each [ns].
+
+    Blocks of steps alternate with blocks of floors: both see the same machine load, and each
+    runs with its own working set in cache, as it would in a loop of its own.
+    """
+    for _ in range(warmup):
+        step()
+        floor()
+    step_ns = np.empty(steps)
+    floor_ns = np.empty(steps)
+    clock = time.perf_counter_ns
+    for start in range(0, steps, BLOCK):
+        block = range(start, min(start + BLOCK, steps))
+        for i in block:
+            t0 = clock()
+            step()
+            step_ns[i] = clock() - t0
+        for i in block:
+            t0 = clock()
+            floor()
+            floor_ns[i] = clock() - t0
+    return step_ns, floor_ns
+
+
+def _figures(step_ns: FloatArray, floor_ns: FloatArray, dt: float) -> dict[str, float]:
+    """Median and p90 step, median floor [us], their ratio and the real-time factor at ``dt``."""
+    step_med = float(np.median(step_ns)) / 1000.0
+    floor_med = float(np.median(floor_ns)) / 1000.0
+    return {
+        "step_us_median": round(step_med, 2),
+        "step_us_p90": round(float(np.percentile(step_ns, 90)) / 1000.0, 2),
+        "floor_us_median": round(floor_med, 2),
+        "ratio": round(step_med / floor_med, 2),
+        "realtime_factor": round(dt * 1e6 / step_med, 1),
+    }
+
+
 def time_case(
     robot: robot_model.RobotModel, case: Case, steps: int, warmup: int, seed: int, use_jit: bool
 ) -> dict[str, float | int | str]:
@@ -162,38 +202,16 @@ def time_case(
                 sim.reset()
                 resets += 1
 
-    for _ in range(warmup):
-        step_all()
+    def floor_all() -> None:
         for sim, floor in zip(sims, floors, strict=True):
             floor(sim.q, sim.v, sim.v)
-    step_ns = np.empty(steps)
-    floor_ns = np.empty(steps)
-    clock = time.perf_counter_ns
-    # Blocks of steps alternate with blocks of floors: both see the same machine load, and
-    # each runs with its own working set in cache, as it would in a loop of its own.
-    for start in range(0, steps, BLOCK):
-        block = range(start, min(start + BLOCK, steps))
-        for i in block:
-            t0 = clock()
-            step_all()
-            step_ns[i] = clock() - t0
-        for i in block:
-            t0 = clock()
-            for sim, floor in zip(sims, floors, strict=True):
-                floor(sim.q, sim.v, sim.v)
-            floor_ns[i] = clock() - t0
-    step_med = float(np.median(step_ns)) / 1000.0
-    floor_med = float(np.median(floor_ns)) / 1000.0
-    dt_us = sims[0].params.dt * 1e6
+
+    step_ns, floor_ns = _interleaved_timings(step_all, floor_all, steps, warmup)
     return {
         "obstacles": case.obstacles,
         "objective": case.objective,
         "arms": case.arms,
-        "step_us_median": round(step_med, 2),
-        "step_us_p90": round(float(np.percentile(step_ns, 90)) / 1000.0, 2),
-        "floor_us_median": round(floor_med, 2),
-        "ratio": round(step_med / floor_med, 2),
-        "realtime_factor": round(dt_us / step_med, 1),
+        **_figures(step_ns, floor_ns, sims[0].params.dt),
         "steps": steps,
         "diverged_resets": resets,
         "jit": bool(sims[0].use_jit),
@@ -230,34 +248,16 @@ def time_server_core(
             core.reset()
             resets += 1
 
-    for _ in range(warmup):
-        step()
-    step_ns = np.empty(steps)
-    floor_ns = np.empty(steps)
-    clock = time.perf_counter_ns
-    for start in range(0, steps, BLOCK):
-        block = range(start, min(start + BLOCK, steps))
-        for i in block:
-            t0 = clock()
-            step()
-            step_ns[i] = clock() - t0
-        sims = core.sims()
-        for i in block:
-            t0 = clock()
-            for floor, sim in zip(floors, sims, strict=False):
-                floor(sim.q, sim.v, sim.v)
-            floor_ns[i] = clock() - t0
-    step_med = float(np.median(step_ns)) / 1000.0
-    floor_med = float(np.median(floor_ns)) / 1000.0
+    def floor_all() -> None:
+        for floor, sim in zip(floors, core.sims(), strict=False):
+            floor(sim.q, sim.v, sim.v)
+
+    step_ns, floor_ns = _interleaved_timings(step, floor_all, steps, warmup)
     return {
         "obstacles": n_obstacles,
         "objective": f"server-core:{settings.method}+{settings.compare}",
         "arms": 2,
-        "step_us_median": round(step_med, 2),
-        "step_us_p90": round(float(np.percentile(step_ns, 90)) / 1000.0, 2),
-        "floor_us_median": round(floor_med, 2),
-        "ratio": round(step_med / floor_med, 2),
-        "realtime_factor": round(core.main.params.dt * 1e6 / step_med, 1),
+        **_figures(step_ns, floor_ns, core.main.params.dt),
         "steps": steps,
         "diverged_resets": resets,
         "jit": bool(core.main.use_jit),

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = [
@@ -36,16 +37,6 @@ ARGS = [
 VIEWPORT = {"width": 1400, "height": 900}
 ARM_NODE = "/arm/visual/link_1/link_2"
 OBSTACLE_NODE = "/obstacles/1/sphere"
-
-
-def wait_until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -5,29 +5,19 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from waiting import wait_until
 
 from app.sim_thread import HISTORY_EVERY, SimCore, SimThread
 from app.tasks import SCENES, Obstacle, PhaseShifted, Settings, make_task, retime
 from robot.errors import InvalidParameter, SimulationDiverged
 from robot.objectives import EscapeVelocity, MinDistance, ReciprocalDistance, SquaredDistance
 from robot.trajectory import Line
-
-
-def wait_until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.005)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture
