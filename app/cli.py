@@ -32,12 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            continue
+        module = importlib.import_module(module_name)
         module.add_arguments(p)
         p.set_defaults(_main=module.main)
     return parser
@@ -46,11 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    run = getattr(args, "_main", None)
-    if run is None:
-        parser.error(f"'{args.command}' is not available in this build")
     try:
-        return int(run(args) or 0)
+        return int(args._main(args) or 0)
     except InvalidParameter as exc:
         parser.exit(2, f"lwa4-avoid {args.command}: error: {exc}\n")
     except SimulationDiverged as exc:

@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 NQ = 7
 """Number of revolute joints."""
@@ -99,21 +98,3 @@ so its closest points never move (its Jacobian is zero); it is kept for clearanc
 JOINT_NAMES = tuple(f"joint_{i + 1}" for i in range(NQ))
 LINK_NAMES = ("base_link", *(f"link_{i + 1}" for i in range(NQ)))
 TOOL_FRAME = "tool"
-
-
-def dh_transform(theta: float, d: float, a: float, alpha: float) -> npt.NDArray[np.float64]:
-    """Standard DH transform ``Rz(theta) Tz(d) Tx(a) Rx(alpha)``.
-
-    Returns:
-        (4, 4) homogeneous transform.
-    """
-    ct, st = math.cos(theta), math.sin(theta)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    return np.array(
-        [
-            [ct, -st * ca, st * sa, a * ct],
-            [st, ct * ca, -ct * sa, a * st],
-            [0.0, sa, ca, d],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )

@@ -462,9 +462,3 @@ class Simulation:
             step_s=self._step_s,
             steps=self.steps,
         )
-
-    def full_q(self) -> FloatArray:
-        """Configuration of all 7 joints (locked ones at their locked values) [rad]."""
-        q = self.robot.locked_q.copy()
-        q[list(self.robot.active_joints)] = self.q
-        return q

@@ -6,7 +6,6 @@ bad value must be refused before any simulation starts or any file is written.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import sys
@@ -18,9 +17,6 @@ import pytest
 
 from app import cli
 from robot.errors import InvalidParameter, SimulationDiverged
-
-HAVE_RUN = importlib.util.find_spec("app.experiments") is not None
-HAVE_BENCH = importlib.util.find_spec("app.bench") is not None
 
 
 def _exit_of(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
@@ -62,7 +58,6 @@ RUN_BAD = [
 ]
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="app.experiments (lwa4-avoid run) is not in this build")
 @pytest.mark.parametrize(("flag", "value", "message"), RUN_BAD, ids=[f"{f}={v}" for f, v, _ in RUN_BAD])
 def test_run_refuses_bad_values_before_running(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, value: str, message: str
@@ -75,14 +70,12 @@ def test_run_refuses_bad_values_before_running(
     assert not out.exists()  # nothing ran, nothing was written
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="app.experiments (lwa4-avoid run) is not in this build")
 @pytest.mark.parametrize("argv", [["run", "no-such-experiment"], ["run", "benchmark", "--kp", "fast"]])
 def test_run_refuses_malformed_arguments(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     code, err = _exit_of(argv, capsys)
     assert code == 2 and "error:" in err
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="app.experiments (lwa4-avoid run) is not in this build")
 def test_run_with_unstable_gains_reports_the_divergence(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # K_v = 5e4 at dt = 1 ms (dt K_v = 50) is unstable: the run stops at the detector, is
     # marked DIVERGED, and every written sample is finite.
@@ -98,7 +91,6 @@ def test_run_with_unstable_gains_reports_the_divergence(tmp_path: Path, capsys: 
     assert len(series) >= 1 and np.isfinite(series).all()
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="app.experiments (lwa4-avoid run) is not in this build")
 def test_run_into_a_file_instead_of_a_folder_ends_with_a_message(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -119,7 +111,6 @@ BENCH_BAD = [
 ]
 
 
-@pytest.mark.skipif(not HAVE_BENCH, reason="app.bench (lwa4-avoid bench) is not in this build")
 @pytest.mark.parametrize(("args", "message"), BENCH_BAD, ids=[" ".join(a) for a, _ in BENCH_BAD])
 def test_bench_refuses_bad_values(args: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     code, err = _exit_of(["bench", "--no-paper-run", *args], capsys)
@@ -127,14 +118,12 @@ def test_bench_refuses_bad_values(args: list[str], message: str, capsys: pytest.
     assert err.startswith("lwa4-avoid bench: error: ") and message in err, err
 
 
-@pytest.mark.skipif(not HAVE_BENCH, reason="app.bench (lwa4-avoid bench) is not in this build")
 @pytest.mark.parametrize("args", [["--steps", "nan"], ["--seed", "x"], ["--arms", "3"], ["--objectives", "magic"]])
 def test_bench_refuses_malformed_arguments(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     code, err = _exit_of(["bench", *args], capsys)
     assert code == 2 and "error:" in err
 
 
-@pytest.mark.skipif(not HAVE_BENCH, reason="app.bench (lwa4-avoid bench) is not in this build")
 @pytest.mark.parametrize("seed", ["-1", str(2**63)])
 def test_bench_refuses_a_seed_out_of_range(seed: str, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["bench", "--no-paper-run", "--steps", "10", "--warmup", "0", "--obstacles", "1"]
