@@ -22,16 +22,13 @@ from app.core.settings import BASELINES, Settings
 from app.core.simcore import History
 from app.core.tasks import TASKS
 from app.sim_thread import Published
+from app.wire import PLOT_COLUMNS, PLOT_WINDOW_S, decimate_minmax, send_plot
 from robot import description as desc
 from robot.objectives import METHODS
 from robot.params import Param
 
 FloatArray = npt.NDArray[np.float64]
 
-PLOT_WINDOW_S = 10.0
-"""Time shown by the live plots [s]."""
-PLOT_POINTS = 500
-"""Points per series sent to the page."""
 LINK_COLOURS = ("#7f7f7f", "#d62728", "#1f77b4", "#2ca02c", "#9467bd")
 SPOON = "spoon"
 """The spoon's report group (``robot.description.SPOON_LINK``): plotted when the arm carries it."""
@@ -100,7 +97,9 @@ def clamp_value(name: str, value: float) -> tuple[float, str | None]:
 class Panel:
     """Builds every control once and keeps it in sync with the published state."""
 
-    def __init__(self, server: viser.ViserServer, actions: Actions, settings: Settings, scene: str) -> None:
+    def __init__(
+        self, server: viser.ViserServer | viser.ClientHandle, actions: Actions, settings: Settings, scene: str
+    ) -> None:
         self.server = server
         self.actions = actions
         gui = server.gui
@@ -110,6 +109,7 @@ class Panel:
         self.failure_reset = gui.add_button("Reset after failure", color="red", visible=False)
         self.failure_reset.on_click(lambda _: actions.reset())
         self.message = gui.add_markdown("", visible=False)
+        self.sessions = gui.add_markdown("", visible=False)
         self.handles: dict[str, Any] = {}
 
         with gui.add_folder("Method"):
@@ -286,7 +286,8 @@ class Panel:
         for name, h in self.handles.items():
             _set(h, getattr(s, name))
 
-    def update_status(self, pub: Published) -> None:
+    def update_status(self, pub: Published, sessions: str | None = None) -> None:
+        """Refresh the status panel from ``pub``; ``sessions``: the server's session list, if any."""
         st, m = pub.status, pub.main
         lines = [
             f"**t = {m.t:.2f} s** · {'paused' if st.paused else 'running'} · "
@@ -328,6 +329,9 @@ class Panel:
         self.failure_reset.visible = failed
         if self.paused.value != st.paused:
             _set(self.paused, st.paused)
+        if sessions is not None and sessions != self.sessions.content:
+            self.sessions.content = sessions
+            self.sessions.visible = True
 
 
 def _set(handle: Any, value: object) -> None:
@@ -346,7 +350,7 @@ _SCALES: dict[str, Any] = {"x": {"time": False}}
 class Plots:
     """The four live uPlot charts."""
 
-    def __init__(self, server: viser.ViserServer) -> None:
+    def __init__(self, server: viser.ViserServer | viser.ClientHandle) -> None:
         gui = server.gui
         roles = [*(s.role for s in desc.LINK_SEGMENTS), SPOON]
         z = (np.zeros(2),)
@@ -385,24 +389,27 @@ class Plots:
         self._effort = np.array(desc.JOINT_EFFORT)
 
     def update(self, history: History, ghost: bool) -> None:
+        """Send the last :data:`PLOT_WINDOW_S` of ``history``, min-max decimated, in float32."""
         rows = history.rows(int(PLOT_WINDOW_S * 100))
         if len(rows) < 2:
             return
-        step = max(len(rows) // PLOT_POINTS, 1)
-        rows = rows[::step]
         c = history.index
-        t = rows[:, c["t_s"]]
-        nl = len(self.roles)
-        none = np.full(len(t), np.nan)  # a link the arm does not have (the spoon on the flange arm)
-        main_d = [rows[:, c[f"clearance_{r}_m"]] * 1000 if f"clearance_{r}_m" in c else none for r in self.roles]
-        ghost_d = [
-            rows[:, c[f"ghost_clearance_{r}_m"]] * 1000 if f"ghost_clearance_{r}_m" in c else none for r in self.roles
-        ]
-        self.distance.data = (t, *main_d, *ghost_d)
-        self.error.data = (t, rows[:, c["error_m"]] * 1000, rows[:, c["ghost_error_m"]] * 1000)
-        self.e_n.data = (t, rows[:, c["e_N_rad_s"]], rows[:, c["ghost_e_N_rad_s"]])
-        taus = [np.abs(rows[:, c[f"tau_{j + 1}_Nm"]]) / self._effort[j] * 100 for j in range(len(self._effort))]
-        self.torque.data = (t, *taus, np.full_like(t, 100.0))
+        nl, n = len(self.roles), len(rows)
+        none = np.full(n, np.nan)  # a link the arm does not have (the spoon on the flange arm)
+
+        def col(name: str, scale: float = 1.0) -> FloatArray:
+            return rows[:, c[name]] * scale if name in c else none
+
+        series = [col(f"clearance_{r}_m", 1000) for r in self.roles]
+        series += [col(f"ghost_clearance_{r}_m", 1000) for r in self.roles]
+        series += [col("error_m", 1000), col("ghost_error_m", 1000), col("e_N_rad_s"), col("ghost_e_N_rad_s")]
+        series += [np.abs(col(f"tau_{j + 1}_Nm")) / self._effort[j] * 100 for j in range(len(self._effort))]
+        t, ys = decimate_minmax(rows[:, c["t_s"]], np.array(series), PLOT_COLUMNS)
+        k = 2 * nl
+        send_plot(self.distance, (t, *ys[:k]))
+        send_plot(self.error, (t, ys[k], ys[k + 1]))
+        send_plot(self.e_n, (t, ys[k + 2], ys[k + 3]))
+        send_plot(self.torque, (t, *ys[k + 4 :], np.full_like(t, 100.0)))
         if ghost != self._ghost_shown:
             self._ghost_shown = ghost
             self.distance.series = (

@@ -119,7 +119,9 @@ def _matte(urdf: yourdfpy.URDF) -> None:
 class _Arm:
     """One drawn arm: the URDF meshes and its collision primitives (capsules and spheres)."""
 
-    def __init__(self, server: viser.ViserServer, robot: RobotModel, root: str, ghost: bool) -> None:
+    def __init__(
+        self, server: viser.ViserServer | viser.ClientHandle, robot: RobotModel, root: str, ghost: bool
+    ) -> None:
         path = robot.urdf_path
         urdf = yourdfpy.URDF.load(str(path), mesh_dir=str(Path(path).parent), build_collision_scene_graph=False)
         if not ghost:
@@ -170,7 +172,7 @@ class SceneView:
     """Creates the scene once and sends per-frame updates.
 
     Args:
-        server: The viser server.
+        server: The viser server (every client sees the scene) or one client (its own scene).
         robot: Loaded full model (for the capsules' forward kinematics).
         on_obstacle_moved: Called ``(uid, centre)`` when the user drags an obstacle.
         on_target_moved: Called with the new goal when the user drags the target.
@@ -178,7 +180,7 @@ class SceneView:
 
     def __init__(
         self,
-        server: viser.ViserServer,
+        server: viser.ViserServer | viser.ClientHandle,
         robot: RobotModel,
         on_obstacle_moved: Callable[[int, tuple[float, float, float]], None],
         on_target_moved: Callable[[tuple[float, float, float]], None],

@@ -136,7 +136,7 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
     try:
         dismiss_notifications(page)
         # Make the obstacle easy to see for the pixel check: radius 0.05 m.
-        set_number(page, "obstacle radius [m]", 0.05, lambda: app.sim.latest.obstacles[0].radius == 0.05)
+        set_number(page, "obstacle radius [m]", 0.05, lambda: app.session.sim.latest.obstacles[0].radius == 0.05)
         page.mouse.move(200, 200)
         time.sleep(1.0)
         png = shots / "page.png"
@@ -147,25 +147,28 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
 
         # v_m through the number box: the settings and the running simulation both change.
         set_number(page, "v_m [m/s]", 5)
-        wait_until(lambda: app.sim.latest.settings.v_m == 5.0, 5, "v_m = 5 on the server")
-        assert app.settings.v_m == 5.0
-        assert app.core.main.params.objective.v_m == 5.0
+        wait_until(lambda: app.session.sim.latest.settings.v_m == 5.0, 5, "v_m = 5 on the server")
+        assert app.session.settings.v_m == 5.0
+        assert app.session.core.main.params.objective.v_m == 5.0
         # Out of range: clamped to the range, and the page says why.
         set_number(page, "Kp [1/s²]", 90000)
-        wait_until(lambda: app.sim.latest.settings.kp == 20000.0, 5, "Kp clamped to 20000")
-        assert "must be in [1, 20000] 1/s^2: clamped to 20000" in app.panel.message.content
+        wait_until(lambda: app.session.sim.latest.settings.kp == 20000.0, 5, "Kp clamped to 20000")
+        assert "must be in [1, 20000] 1/s^2: clamped to 20000" in app.session.panel.message.content
         page.get_by_text("clamped to 20000").first.wait_for(timeout=5000)  # and the page shows it
         set_number(page, "Kp [1/s²]", 200)
-        wait_until(lambda: app.sim.latest.settings.kp == 200.0, 5, "Kp back to 200")
+        wait_until(lambda: app.session.sim.latest.settings.kp == 200.0, 5, "Kp back to 200")
 
         # The method through the dropdown.
         choose(page, "method", "reciprocal")
-        wait_until(lambda: app.sim.latest.settings.method == "reciprocal", 5, "method = reciprocal")
-        assert type(app.core.main.params.objective).__name__ == "ReciprocalDistance"
+        wait_until(lambda: app.session.sim.latest.settings.method == "reciprocal", 5, "method = reciprocal")
+        assert type(app.session.core.main.params.objective).__name__ == "ReciprocalDistance"
         choose(page, "method", "escape-velocity")
         set_number(page, "v_m [m/s]", 20)
         wait_until(
-            lambda: app.sim.latest.settings.method == "escape-velocity" and app.sim.latest.settings.v_m == 20.0,
+            lambda: (
+                app.session.sim.latest.settings.method == "escape-velocity"
+                and app.session.sim.latest.settings.v_m == 20.0
+            ),
             5,
             "escape velocity, v_m = 20",
         )
@@ -177,13 +180,13 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         set_number(page, "lambda [m]", 0.1)
         choose(page, "task", "hold")
         set_number(page, "obstacle z [m]", 1.45)  # far above the arm
-        wait_until(lambda: app.sim.latest.obstacles[0].centre[2] == 1.45, 5, "obstacle lifted")
+        wait_until(lambda: app.session.sim.latest.obstacles[0].centre[2] == 1.45, 5, "obstacle lifted")
         click_button(page, "Reset")
         wait_until(
             lambda: (
-                app.sim.latest.settings.task == "hold"
-                and app.sim.latest.settings.length_scale == 0.1
-                and 0 < app.sim.latest.main.t < 1.0
+                app.session.sim.latest.settings.task == "hold"
+                and app.session.sim.latest.settings.length_scale == 0.1
+                and 0 < app.session.sim.latest.main.t < 1.0
             ),
             5,
             "reset",
@@ -191,16 +194,20 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         # Place x and y up there, then drop it in with one z edit.
         set_number(page, "obstacle x [m]", target[0])
         set_number(page, "obstacle y [m]", target[1])
-        wait_until(lambda: app.sim.latest.obstacles[0].centre[:2] == target[:2], 5, "obstacle above the forearm")
-        t_before = app.sim.latest.main.t
+        wait_until(
+            lambda: app.session.sim.latest.obstacles[0].centre[:2] == target[:2], 5, "obstacle above the forearm"
+        )
+        t_before = app.session.sim.latest.main.t
         set_number(page, "obstacle z [m]", target[2])
-        wait_until(lambda: np.allclose(app.sim.latest.obstacles[0].centre, target, atol=1e-6), 5, "obstacle moved")
-        wait_until(lambda: app.sim.latest.main.t > t_before + 3.0, 30, "3 s of simulated time")
+        wait_until(
+            lambda: np.allclose(app.session.sim.latest.obstacles[0].centre, target, atol=1e-6), 5, "obstacle moved"
+        )
+        wait_until(lambda: app.session.sim.latest.main.t > t_before + 3.0, 30, "3 s of simulated time")
         # The server's own 100 Hz history: one obstacle, so a link's clearance is to it.
-        h = app.core.history
+        h = app.session.core.history
         rows = h.rows()
         rows = rows[rows[:, h.index["t_s"]] > t_before]
-        clearance = np.min([rows[:, h.index[f"clearance_{r}_m"]] for r in app.robot.segment_roles], axis=0)
+        clearance = np.min([rows[:, h.index[f"clearance_{r}_m"]] for r in app.session.robot.segment_roles], axis=0)
         error = rows[:, h.index["error_m"]]
         assert clearance[0] > 0.5, "the obstacle was not far above the arm before the drop"
         assert clearance.min() < 0.0, f"the obstacle did not land in the arm: {clearance.min() * 1000:.1f} mm"
@@ -215,33 +222,37 @@ def test_page_draws_arm_and_gui_drives_server(app: Any, browser: Any, shots: Pat
         # here: from this penetrating start its 1/d^2 speed diverges, which the thread tests
         # cover.)
         choose(page, "compare with", "min-distance")
-        wait_until(lambda: app.sim.latest.ghost is not None, 5, "ghost arm")
+        wait_until(lambda: app.session.sim.latest.ghost is not None, 5, "ghost arm")
         page.wait_for_function("!!window.__viserMutable.nodeRefFromName['/ghost/visual/link_1/link_2']")
         click_button(page, "Reset")  # both arms start at q0 with the obstacle in the forearm
-        wait_until(lambda: app.sim.latest.ghost is not None and app.sim.latest.main.t > 1.5, 30, "1.5 s of both arms")
+        wait_until(
+            lambda: app.session.sim.latest.ghost is not None and app.session.sim.latest.main.t > 1.5,
+            30,
+            "1.5 s of both arms",
+        )
         page.mouse.move(200, 200)
         time.sleep(0.5)
         page.screenshot(path=str(shots / "compare.png"))
         page.get_by_text("tracking error ||e|| [mm]").first.scroll_into_view_if_needed()
         time.sleep(1.0)  # plots refresh at 5 Hz
         page.screenshot(path=str(shots / "plots.png"))
-        rows = app.core.history.rows(20)
-        assert np.isfinite(rows[:, app.core.history.index["ghost_error_m"]]).all()
+        rows = app.session.core.history.rows(20)
+        assert np.isfinite(rows[:, app.session.core.history.index["ghost_error_m"]]).all()
     finally:
         page.close()
 
 
 def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
-    app.change(task="loop", compare="off")
-    app.reset()
-    wait_until(lambda: app.sim.status.failure is None and app.sim.latest.main.t > 0.2, 10, "running")
+    app.session.change(task="loop", compare="off")
+    app.session.reset()
+    wait_until(lambda: app.session.sim.status.failure is None and app.session.sim.latest.main.t > 0.2, 10, "running")
     first, second = open_page(browser, app), open_page(browser, app)
     try:
         wait_until(lambda: len(app.server.get_clients()) >= 2, 10, "two clients")
         time.sleep(0.5)
         first.close()
         wait_until(lambda: len(app.server.get_clients()) == 1, 10, "one client left")
-        steps0 = app.sim.latest.main.steps
+        steps0 = app.session.sim.latest.main.steps
         js = f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}].quaternion.toArray()"
         n_nodes = "Object.keys(window.__viserMutable.nodeRefFromName).length"
         second.evaluate(f"window.__armRef = window.__viserMutable.nodeRefFromName[{ARM_NODE!r}]")
@@ -251,8 +262,8 @@ def test_two_clients_one_leaves(app: Any, browser: Any) -> None:
         # Poses change, nodes are not recreated.
         assert count_a == count_b
         assert second.evaluate(f"window.__viserMutable.nodeRefFromName[{ARM_NODE!r}] === window.__armRef")
-        assert app.sim.latest.main.steps > steps0 + 300, "the simulation stopped"
-        assert app.sim.alive
+        assert app.session.sim.latest.main.steps > steps0 + 300, "the simulation stopped"
+        assert app.session.sim.alive
         assert np.abs(q_a - q_b).max() > 1e-4, "the remaining client stopped receiving poses"
     finally:
         for p in (first, second):
@@ -273,9 +284,9 @@ def test_recording_plays_back_without_the_server(app: Any, browser: Any) -> None
     import http.server
     import threading
 
-    app.change(task="loop", compare="off")
+    app.session.change(task="loop", compare="off")
     client = _Downloads()
-    app.record(2.0, client)
+    app.session.record(2.0, client)
     wait_until(lambda: client.names, 20, "the recording to finish")
     handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(app.export_dir))
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
@@ -321,21 +332,23 @@ def test_feeding_page_draws_patient_spoon_and_switches_arms(feeding_app: Any, br
     from robot import patient
 
     app = feeding_app
-    assert app.robot.tool == "spoon" and app.core.setup.orientation == "level"
+    assert app.session.robot.tool == "spoon" and app.session.core.setup.orientation == "level"
     page = open_page(browser, app)
     try:
         page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{SPOON_NODE!r}]", timeout=30000)
         names = node_names(page)
-        spheres = {f"/obstacles/{uid}/sphere" for uid, _ in app.obstacle_items()}
+        spheres = {f"/obstacles/{uid}/sphere" for uid, _ in app.session.obstacle_items()}
         assert len(spheres) == 22 and spheres <= names, "the patient's spheres are not all in the page"
         assert {ARM_NODE, SPOON_NODE, "/props/table", "/props/plate"} <= names
-        assert [ob.label for ob in app.sim.latest.obstacles][:3] == ["cranium_front", "cranium_back", "face"]
+        assert [ob.label for ob in app.session.sim.latest.obstacles][:3] == ["cranium_front", "cranium_back", "face"]
         dismiss_notifications(page)
         set_number(page, "influence distance [m]", 0.05)  # only the pairs near contact: the spoon at the lips
         # The spoon on its way up, near the mouth, for the picture.
         mouth = patient.mouth_point()
         page.get_by_text("tool held level").first.scroll_into_view_if_needed()  # the status back in view
-        wait_until(lambda: np.linalg.norm(app.sim.latest.main.x_d - mouth) < 0.05, 30, "the bowl near the mouth")
+        wait_until(
+            lambda: np.linalg.norm(app.session.sim.latest.main.x_d - mouth) < 0.05, 30, "the bowl near the mouth"
+        )
         page.mouse.move(200, 200)
         time.sleep(0.5)
         png = shots / "feeding.png"
@@ -343,25 +356,35 @@ def test_feeding_page_draws_patient_spoon_and_switches_arms(feeding_app: Any, br
         dark, orange = pixel_counts(png)
         assert dark > 2000, f"arm not drawn: {dark} dark pixels"
         assert orange > 20000, f"patient not drawn: {orange} orange pixels"
-        pub = app.sim.latest
+        pub = app.session.sim.latest
         assert pub.main.error < 0.005 and pub.stats.max_tilt < np.radians(2.0)
         assert pub.main.collisions == 0 and pub.main.d.min() > 0.0
 
         # The dropdown to a scene of the flange arm: the core and the drawn arm are rebuilt.
         choose(page, "preset scene", "paper-6.2")
         click_button(page, "Load preset")
-        wait_until(lambda: app.core.robot.tool == "flange" and app.sim.latest.main.t > 0.1, 20, "the flange arm")
+        wait_until(
+            lambda: app.session.core.robot.tool == "flange" and app.session.sim.latest.main.t > 0.1,
+            20,
+            "the flange arm",
+        )
         page.wait_for_function(f"!window.__viserMutable.nodeRefFromName[{SPOON_NODE!r}]", timeout=30000)
         page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{ARM_NODE!r}]", timeout=30000)
         page.wait_for_function("!window.__viserMutable.nodeRefFromName['/props/plate']", timeout=10000)
-        assert "the arm now carries the flange" in app.panel.message.content
-        assert len(app.sim.latest.obstacles) == 1 and app.sim.status.failure is None
+        assert "the arm now carries the flange" in app.session.panel.message.content
+        assert len(app.session.sim.latest.obstacles) == 1 and app.session.sim.status.failure is None
         # and back: the spoon again, the patient, the scene's start
         choose(page, "preset scene", "feeding")
         click_button(page, "Load preset")
-        wait_until(lambda: app.core.robot.tool == "spoon" and app.sim.latest.main.t > 0.1, 20, "the spoon arm")
+        wait_until(
+            lambda: app.session.core.robot.tool == "spoon" and app.session.sim.latest.main.t > 0.1, 20, "the spoon arm"
+        )
         page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{SPOON_NODE!r}]", timeout=30000)
-        wait_until(lambda: len(app.sim.latest.obstacles) == 22 and app.sim.latest.main.d.shape[1] == 22, 10, "patient")
-        assert app.sim.alive and app.sim.status.failure is None
+        wait_until(
+            lambda: len(app.session.sim.latest.obstacles) == 22 and app.session.sim.latest.main.d.shape[1] == 22,
+            10,
+            "patient",
+        )
+        assert app.session.sim.alive and app.session.sim.status.failure is None
     finally:
         page.close()

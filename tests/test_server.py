@@ -23,7 +23,8 @@ from app.cli import build_parser
 from app.core.scenes import SCENES
 from app.core.settings import ServeOptions, Settings
 from app.gui import clamp_value
-from app.server import App, options_from_args, run_headless
+from app.headless import run_headless
+from app.server import App, options_from_args
 from robot.errors import InvalidParameter
 
 LWA4 = [sys.executable, "-m", "app.cli"]
@@ -108,15 +109,15 @@ def test_gui_clamps_to_the_range_and_says_why() -> None:
 
 
 def test_refused_change_keeps_the_running_settings(app: App) -> None:
-    before = app.settings
-    err = app.change(task="spiral")
+    before = app.session.settings
+    err = app.session.change(task="spiral")
     assert err is not None and "task must be one of" in err
-    assert app.settings is before
-    assert app.change(kv=300.0) is None
+    assert app.session.settings is before
+    assert app.session.change(kv=300.0) is None
     deadline = time.monotonic() + 5
-    while app.sim.latest.settings.kv != 300.0 and time.monotonic() < deadline:
+    while app.session.sim.latest.settings.kv != 300.0 and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert app.sim.latest.settings.kv == 300.0
+    assert app.session.sim.latest.settings.kv == 300.0
 
 
 # ---------------------------------------------------------------------------- security
@@ -143,9 +144,9 @@ def test_default_bind_is_loopback_only(app: App) -> None:
 
 def test_exports_go_only_to_the_configured_folder(app: App, tmp_path: Path) -> None:
     deadline = time.monotonic() + 10
-    while len(app.core.history) < 50 and time.monotonic() < deadline:
+    while len(app.session.core.history) < 50 and time.monotonic() < deadline:
         time.sleep(0.05)
-    path = app.export_csv()
+    path = app.session.export_csv()
     assert path.parent == (tmp_path / "exports").resolve()
     lines = path.read_text().splitlines()
     header = lines[0].split(",")
@@ -157,7 +158,7 @@ def test_exports_go_only_to_the_configured_folder(app: App, tmp_path: Path) -> N
     import inspect
 
     for name in ("download_csv", "record", "export_csv"):
-        params = set(inspect.signature(getattr(app, name)).parameters)
+        params = set(inspect.signature(getattr(app.session, name)).parameters)
         assert not params & {"path", "filename", "name", "folder", "directory"}
 
 
@@ -171,7 +172,7 @@ class _FakeClient:
 
 def test_recording_is_a_viser_file_with_a_player_beside_it(app: App, tmp_path: Path) -> None:
     client = _FakeClient()
-    app.record(0.6, client)  # type: ignore[arg-type]
+    app.session.record(0.6, client)  # type: ignore[arg-type]
     deadline = time.monotonic() + 10
     while not client.files and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -224,14 +225,14 @@ def test_twenty_clients_connect_and_leave_repeatedly(app: App) -> None:
     def drag() -> None:  # one "client" keeps dragging the obstacle meanwhile
         k = 0
         while not stop.is_set():
-            app._obstacle_dragged(1, (0.1 * np.sin(k / 10), -0.06, 0.6))
+            app.session._obstacle_dragged(1, (0.1 * np.sin(k / 10), -0.06, 0.6))
             k += 1
             time.sleep(0.02)
 
     dragger = threading.Thread(target=drag, daemon=True)
     dragger.start()
     rss0 = _rss_mb()
-    t0 = app.sim.latest.main.t
+    t0 = app.session.sim.latest.main.t
     wall0 = time.perf_counter()
     try:
         for _ in range(3):
@@ -257,8 +258,8 @@ def test_twenty_clients_connect_and_leave_repeatedly(app: App) -> None:
     finally:
         stop.set()
         dragger.join()
-    sim_s, wall_s = app.sim.latest.main.t - t0, time.perf_counter() - wall0
-    assert app.sim.alive and app.sim.status.failure is None
+    sim_s, wall_s = app.session.sim.latest.main.t - t0, time.perf_counter() - wall0
+    assert app.session.sim.alive and app.session.sim.status.failure is None
     assert sim_s > 0.3 * wall_s, f"the loop starved: {sim_s:.2f} s simulated in {wall_s:.2f} s"
     assert _rss_mb() - rss0 < 150.0
 
@@ -269,7 +270,7 @@ def test_close_stops_everything_within_1s(robot: Any, tmp_path: Path) -> None:
     t0 = time.perf_counter()
     assert a.close(timeout=1.0)
     assert time.perf_counter() - t0 < 1.2
-    assert not a.sim.alive
+    assert not a.session.sim.alive
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -322,64 +323,64 @@ def _wait(pred: Any, timeout: float = 10.0) -> None:
 
 
 def test_add_resize_remove_up_to_24_obstacles(app: App) -> None:
-    app.load_scene("empty")
-    _wait(lambda: len(app.sim.latest.obstacles) == 0)
-    uids = [app.add_obstacle() for _ in range(24)]
+    app.session.load_scene("empty")
+    _wait(lambda: len(app.session.sim.latest.obstacles) == 0)
+    uids = [app.session.add_obstacle() for _ in range(24)]
     assert None not in uids and len(set(uids)) == 24
-    assert app.add_obstacle() is None  # the 25th is refused
-    _wait(lambda: len(app.sim.latest.obstacles) == 24 and app.sim.latest.main.d.shape == (4, 24))
-    assert app.edit_obstacle(uids[0], (0.3, 0.0, 0.5), 0.12) is None
-    assert "obstacle radius" in (app.edit_obstacle(uids[0], (0.3, 0.0, 0.5), -1.0) or "")
-    assert "finite" in (app.edit_obstacle(uids[0], (float("nan"), 0.0, 0.5), 0.1) or "")
-    _wait(lambda: app.sim.latest.obstacles[0].radius == 0.12)
+    assert app.session.add_obstacle() is None  # the 25th is refused
+    _wait(lambda: len(app.session.sim.latest.obstacles) == 24 and app.session.sim.latest.main.d.shape == (4, 24))
+    assert app.session.edit_obstacle(uids[0], (0.3, 0.0, 0.5), 0.12) is None
+    assert "obstacle radius" in (app.session.edit_obstacle(uids[0], (0.3, 0.0, 0.5), -1.0) or "")
+    assert "finite" in (app.session.edit_obstacle(uids[0], (float("nan"), 0.0, 0.5), 0.1) or "")
+    _wait(lambda: app.session.sim.latest.obstacles[0].radius == 0.12)
     for uid in uids[:20]:
-        app.remove_obstacle(uid)  # type: ignore[arg-type]
-    _wait(lambda: len(app.sim.latest.obstacles) == 4 and app.sim.latest.main.d.shape == (4, 4))
-    assert app.sim.alive and app.sim.status.failure is None
+        app.session.remove_obstacle(uid)  # type: ignore[arg-type]
+    _wait(lambda: len(app.session.sim.latest.obstacles) == 4 and app.session.sim.latest.main.d.shape == (4, 4))
+    assert app.session.sim.alive and app.session.sim.status.failure is None
 
 
 def test_preset_scene_and_restore_defaults(app: App) -> None:
-    app.change(v_m=3.0, kn=50.0)
-    app.load_scene("patient")
-    _wait(lambda: len(app.sim.latest.obstacles) == 8 and app.sim.latest.settings.task == "loop")
-    assert app.sim.latest.obstacles == SCENES["patient"].obstacles
-    assert app.settings.v_m == 3.0  # a preset changes obstacles and task, not the gains
-    app.restore_defaults()
-    _wait(lambda: app.sim.latest.settings == Settings(task=SCENES["paper-6.2"].task))
+    app.session.change(v_m=3.0, kn=50.0)
+    app.session.load_scene("patient")
+    _wait(lambda: len(app.session.sim.latest.obstacles) == 8 and app.session.sim.latest.settings.task == "loop")
+    assert app.session.sim.latest.obstacles == SCENES["patient"].obstacles
+    assert app.session.settings.v_m == 3.0  # a preset changes obstacles and task, not the gains
+    app.session.restore_defaults()
+    _wait(lambda: app.session.sim.latest.settings == Settings(task=SCENES["paper-6.2"].task))
 
 
 def test_dragged_target_is_followed(app: App) -> None:
-    app.change(task="target")
-    _wait(lambda: app.sim.latest.settings.task == "target")
+    app.session.change(task="target")
+    _wait(lambda: app.session.sim.latest.settings.task == "target")
     goal = (0.40, 0.10, 0.70)
-    app._target_dragged(goal)  # what the target's transform control calls
-    _wait(lambda: app.sim.latest.goal == goal)
-    t0 = app.sim.latest.main.t
-    _wait(lambda: app.sim.latest.main.t > t0 + 3.0, timeout=30)
+    app.session._target_dragged(goal)  # what the target's transform control calls
+    _wait(lambda: app.session.sim.latest.goal == goal)
+    t0 = app.session.sim.latest.main.t
+    _wait(lambda: app.session.sim.latest.main.t > t0 + 3.0, timeout=30)
     # The desired point follows the goal through a 4 rad/s critically damped filter (~3 s to
     # settle within a millimetre) and the tip tracks the desired point.
-    assert np.linalg.norm(app.sim.latest.main.x_d - np.array(goal)) < 0.005
-    assert np.linalg.norm(app.sim.latest.main.x - np.array(goal)) < 0.01
-    _wait(lambda: app.view.target.visible)  # the draggable gizmo is shown for this task
+    assert np.linalg.norm(app.session.sim.latest.main.x_d - np.array(goal)) < 0.005
+    assert np.linalg.norm(app.session.sim.latest.main.x - np.array(goal)) < 0.01
+    _wait(lambda: app.session.view.target.visible)  # the draggable gizmo is shown for this task
 
 
 def test_out_of_reach_target_is_damped_and_flagged(app: App) -> None:
     # 0.85 m from the shoulder, beyond the 0.727 m reach: the arm stretches out, J loses
     # rank, the damped pseudo-inverse keeps everything finite and the page says so.
-    app.load_scene("empty")
-    app.change(task="target")
-    _wait(lambda: app.sim.latest.settings.task == "target" and not app.sim.latest.obstacles)
-    app._target_dragged((0.85, 0.0, 0.3))
-    _wait(lambda: app.sim.latest.main.damping2 > 0.0, timeout=30)
-    m = app.sim.latest.main
-    assert m.sigma_min < app.settings.controller().sigma_threshold
+    app.session.load_scene("empty")
+    app.session.change(task="target")
+    _wait(lambda: app.session.sim.latest.settings.task == "target" and not app.session.sim.latest.obstacles)
+    app.session._target_dragged((0.85, 0.0, 0.3))
+    _wait(lambda: app.session.sim.latest.main.damping2 > 0.0, timeout=30)
+    m = app.session.sim.latest.main
+    assert m.sigma_min < app.session.settings.controller().sigma_threshold
     assert np.isfinite(m.tau).all() and np.isfinite(m.q).all()
-    _wait(lambda: "near a singularity: pseudo-inverse damped" in app.panel.status.content)
-    assert app.sim.status.failure is None
+    _wait(lambda: "near a singularity: pseudo-inverse damped" in app.session.panel.status.content)
+    assert app.session.sim.status.failure is None
 
 
 def test_scene_updater_sends_30_frames_per_second(app: App) -> None:
-    f0, t0 = app.frames_sent, time.perf_counter()
+    f0, t0 = app.session.frames_sent, time.perf_counter()
     time.sleep(2.0)
-    rate = (app.frames_sent - f0) / (time.perf_counter() - t0)
+    rate = (app.session.frames_sent - f0) / (time.perf_counter() - t0)
     assert 15.0 < rate <= 31.0  # 30 Hz target (lower only when the machine is loaded); never more

@@ -28,6 +28,9 @@ CLI_FLAGS = {
 """Flag of every numeric live setting."""
 COMPENSATIONS = ("gravity", "full")
 """Choices of N of Eq. (11) (validated again by ``robot.controller.ControllerParams``)."""
+DEFAULT_MAX_SESSIONS = 4
+"""Default ``--max-sessions``: per-client sessions measured to run at real time together on the
+project's 2-core machine (``python -m app.server_bench --capacity``, docs/PERFORMANCE.md)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,6 +79,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="N",
         help="run N steps without a browser, print a JSON summary as the last line and exit",
+    )
+    parser.add_argument(
+        "--fail-on",
+        default=None,
+        metavar="CRITERIA",
+        help="with --headless-steps: exit 1 naming each broken criterion, comma-separated: "
+        "collision, tracking-mm=<mm>, limits (e.g. collision,tracking-mm=5,limits)",
+    )
+    parser.add_argument(
+        "--sessions",
+        choices=("shared", "per-client"),
+        default="shared",
+        help="shared (default): one simulation, one person drives and every tab watches; "
+        "per-client: each browser tab gets its own simulation, scene and controls",
+    )
+    parser.add_argument(
+        "--max-sessions",
+        type=int,
+        default=DEFAULT_MAX_SESSIONS,
+        metavar="N",
+        help=f"per-client mode: most simulations at once (default {DEFAULT_MAX_SESSIONS}: what this kind of "
+        "machine runs at real time together, docs/PERFORMANCE.md); a tab over it is told so",
     )
     parser.add_argument("--export-dir", default="out/exports", help="the only folder exports are written to")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
