@@ -43,6 +43,9 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "app.soak", "long run under a seeded random walk of obstacles: NaN, memory, buffer and error checks"
     ),
     "compile": Subcommand("app.compile", "compile the step's kernels ahead of time into the user cache folder"),
+    "study": Subcommand(
+        "app.study", "Monte-Carlo study over seeded scenes on Dask: success rates, paired tests", "app.study.args"
+    ),
 }
 
 
