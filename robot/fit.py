@@ -381,3 +381,96 @@ def self_pairs_markdown(samples: int = SELF_SAMPLES) -> str:
         label = str(s + 1) if kind == "pair" else "excluded"
         lines.append(f"| {label} | {a} | {b} | {1000 * at_q0[s]:.1f} | {1000 * least[s]:.1f} |")
     return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- any arm's meshes
+SPLIT_FRACTIONS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+"""Where a link's meshes may be cut in two along each of their principal axes (fractions of
+their extent) when :func:`fit_mesh` tries several primitives."""
+SPLIT_GAIN = 0.15
+"""Least share of volume a split must save to be kept (each primitive costs the step time)."""
+MAX_PRIMITIVES = 3
+"""Most primitives :func:`fit_mesh` puts on one link."""
+
+
+def _hull_vertices(points: FloatArray) -> FloatArray:
+    """The vertices of the 3-D convex hull of ``points`` (all of them when degenerate):
+    a convex primitive covers the points iff it covers these."""
+    try:
+        return np.asarray(points[ConvexHull(points).vertices], dtype=float)
+    except (QhullError, ValueError):
+        return np.asarray(points, dtype=float)
+
+
+def _pca_axes(points: FloatArray) -> list[tuple[FloatArray, FloatArray]]:
+    """The principal axes ``(centroid, axis)`` of a point cloud (largest spread first)."""
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return [(centre, _canonical(v)) for v in vt]
+
+
+def fit_points(link: str, part: str, points: FloatArray) -> FittedPrimitive:
+    """The least-volume capsule (or sphere) over the principal axes of ``points`` ``(n, 3)``
+    that covers every point: :func:`fit_on_axis` on each candidate axis."""
+    hull = _hull_vertices(points)
+    best: FittedPrimitive | None = None
+    for point, axis in _pca_axes(hull if len(hull) >= 4 else points):
+        centre, half, radius = fit_on_axis(hull, point, axis)
+        prim = FittedPrimitive(link, part, centre, tuple(map(float, axis)), half, radius)
+        if best is None or prim.volume < best.volume - 1e-15:
+            best = prim
+    assert best is not None
+    return best
+
+
+def _pieces(vertices: FloatArray, triangles: npt.NDArray[np.intp], axis: FloatArray, cut: float) -> list[FloatArray]:
+    """The vertices of the triangles whose centroid lies below / above ``cut`` along ``axis``:
+    every triangle falls wholly in one piece, so covering the pieces' vertices with convex
+    primitives covers every triangle."""
+    side = (vertices[triangles].mean(axis=1) @ axis) < cut
+    return [vertices[np.unique(triangles[mask])] for mask in (side, ~side) if mask.any()]
+
+
+def fit_mesh(
+    link: str, vertices: FloatArray, triangles: npt.NDArray[np.intp], max_primitives: int = MAX_PRIMITIVES
+) -> tuple[FittedPrimitive, ...]:
+    """Primitives around one link's meshes (vertices ``(n, 3)`` in the link's frame [m] and
+    triangles ``(m, 3)``), for an arm whose meshes are not one convex part each.
+
+    One capsule first (:func:`fit_points`); then, while fewer than ``max_primitives``, the
+    largest primitive's triangles are cut in two at each of ``SPLIT_FRACTIONS`` along each
+    principal axis of its vertices, and the cut with the least total volume is kept if it
+    saves at least ``SPLIT_GAIN`` of the volume. Each triangle lies wholly in one piece, so
+    the primitives cover every triangle exactly (up to the rounding of :func:`fit_on_axis`).
+    Parts are named ``hull``, ``hull.0``, ``hull.1``, ...
+    """
+    pieces: list[tuple[FloatArray, npt.NDArray[np.intp]]] = [(vertices, triangles)]
+    prims = [fit_points(link, "hull", vertices[np.unique(triangles)] if len(triangles) else vertices)]
+    while len(prims) < max_primitives:
+        k = int(np.argmax([p.volume for p in prims]))
+        verts, tris = pieces[k]
+        if len(tris) < 2:
+            break
+        best: tuple[float, list[FittedPrimitive], list[tuple[FloatArray, npt.NDArray[np.intp]]]] | None = None
+        used = verts[np.unique(tris)]
+        for _, axis in _pca_axes(used):
+            t = used @ axis
+            for f in SPLIT_FRACTIONS:
+                cut = float(t.min() + f * (t.max() - t.min()))
+                side = (verts[tris].mean(axis=1) @ axis) < cut
+                if side.all() or not side.any():
+                    continue
+                parts = [(verts, tris[side]), (verts, tris[~side])]
+                fitted = [fit_points(link, "hull", v) for v in _pieces(verts, tris, axis, cut)]
+                volume = sum(p.volume for p in fitted)
+                if best is None or volume < best[0]:
+                    best = (volume, fitted, parts)
+        if best is None or best[0] > (1.0 - SPLIT_GAIN) * prims[k].volume:
+            break
+        prims[k : k + 1] = best[1]
+        pieces[k : k + 1] = best[2]
+    if len(prims) == 1:
+        return (prims[0],)
+    return tuple(
+        FittedPrimitive(link, f"hull.{i}", p.centre, p.axis, p.half_length, p.radius) for i, p in enumerate(prims)
+    )

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -29,6 +29,7 @@ import coal
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
+from scipy.spatial import ConvexHull
 
 from robot import description as desc
 from robot.collision import CollisionModel, Primitive
@@ -40,6 +41,7 @@ SPOON_URDF_PATH = URDF_PATH.parent / "lwa4_spoon.urdf"
 
 Geometry = Literal["paper", "fitted"]
 Tool = Literal["flange", "spoon"]
+FloatArray = npt.NDArray[np.float64]
 GEOMETRIES: tuple[Geometry, ...] = ("paper", "fitted")
 """Names of the collision geometries :func:`load` offers."""
 END_TOLERANCE = 1e-9
@@ -69,7 +71,10 @@ class RobotModel:
         active_joints: 0-based indices (into the full model) of the joints left free.
         geometry: Which collision geometry ``collision`` is (``paper`` or ``fitted``).
         tool: What the tracked point is: ``flange`` or the ``spoon``'s bowl.
-        urdf_path: The URDF the model was loaded from (the drawn arm).
+        urdf_path: The URDF the model was loaded from (the drawn arm). For an arm of
+            :mod:`robot.arms` other than the LWA4: the drawn arm's own URDF (locked joints made
+            fixed, meshes by absolute path), written beside the fitted geometry's cache.
+        arm: Which arm: ``lwa4``, a preset of :mod:`robot.arms` or the URDF file's stem.
     """
 
     model: pin.Model
@@ -87,6 +92,7 @@ class RobotModel:
     geometry: Geometry = "paper"
     tool: Tool = "flange"
     urdf_path: Path = URDF_PATH
+    arm: str = "lwa4"
 
     @property
     def nv(self) -> int:
@@ -311,3 +317,94 @@ def planar_model(geometry: Geometry = "paper") -> RobotModel:
 def q0_of(robot: RobotModel) -> npt.NDArray[np.float64]:
     """The project's q0 restricted to the robot's free joints [rad]."""
     return robot.locked_q[list(robot.active_joints)].copy()
+
+
+# --------------------------------------------------------------------------- any arm's URDF (robot.arms)
+def _origin_after(joint: ET.Element, value: float) -> pin.SE3:
+    """A joint's origin composed with its motion at ``value`` (its placement once fixed)."""
+    o = joint.find("origin")
+    xyz = np.array((o.attrib.get("xyz", "0 0 0") if o is not None else "0 0 0").split(), dtype=float)
+    rpy = np.array((o.attrib.get("rpy", "0 0 0") if o is not None else "0 0 0").split(), dtype=float)
+    a = joint.find("axis")
+    axis = np.array((a.attrib.get("xyz", "1 0 0") if a is not None else "1 0 0").split(), dtype=float)
+    axis /= np.linalg.norm(axis)
+    if joint.attrib.get("type") == "prismatic":
+        motion = pin.SE3(np.eye(3), axis * value)
+    else:
+        motion = pin.SE3(pin.exp3(axis * value), np.zeros(3))
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz) * motion
+
+
+def drawn_urdf(
+    root: ET.Element, mesh_file: Callable[[str], Path | None], locked: Mapping[str, float], out: Path
+) -> Path:
+    """Write the drawn arm's URDF: the locked joints fixed at their values, meshes by absolute path.
+
+    The page draws the arm from this file, so its movable joints are exactly the model's;
+    ``mesh_file`` resolves a URDF mesh filename to a file (None: left as it is).
+    """
+    root = ET.fromstring(ET.tostring(root))
+    for mesh in root.iter("mesh"):
+        path = mesh_file(mesh.attrib.get("filename", ""))
+        if path is not None:
+            mesh.attrib["filename"] = str(path)
+    for joint in root.findall("joint"):
+        name = joint.attrib.get("name", "")
+        if name in locked and joint.attrib.get("type") != "fixed":
+            M = _origin_after(joint, float(locked[name]))
+            for tag in ("axis", "limit", "dynamics", "mimic", "origin"):
+                for el in joint.findall(tag):
+                    joint.remove(el)
+            rpy = pin.rpy.matrixToRpy(M.rotation)
+            ET.SubElement(
+                joint, "origin", xyz=" ".join(map(repr, M.translation.tolist())), rpy=" ".join(map(repr, rpy.tolist()))
+            )
+            joint.attrib["type"] = "fixed"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(f".{id(root)}.tmp")
+    ET.ElementTree(root).write(tmp)
+    tmp.replace(out)
+    return out
+
+
+CYLINDER_SIDES = 24
+"""Sides of the prism that stands in for a URDF ``<cylinder>`` visual (circumscribed)."""
+
+
+def _shape_mesh(shape: object, scale: FloatArray) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """Vertices ``(n, 3)`` and triangles of a visual shape in its own frame [m] (a cylinder
+    as its circumscribed prism, a sphere as its bounding box: both enclose the shape)."""
+    if isinstance(shape, coal.BVHModelBase):
+        v = np.asarray(shape.vertices(), dtype=float) * scale
+        tri = np.array(
+            [[t[0], t[1], t[2]] for t in (shape.tri_indices(k) for k in range(shape.num_tris))], dtype=np.intp
+        )
+        return v, tri.reshape(-1, 3)
+    if isinstance(shape, coal.Box):
+        h = np.asarray(shape.halfSide, dtype=float)
+        v = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * h
+    elif isinstance(shape, coal.Cylinder):
+        a = np.linspace(0.0, 2 * np.pi, CYLINDER_SIDES, endpoint=False)
+        r = float(shape.radius) / np.cos(np.pi / CYLINDER_SIDES)
+        ring = np.column_stack([r * np.cos(a), r * np.sin(a)])
+        h = float(shape.halfLength)
+        v = np.vstack([np.column_stack([ring, np.full(len(a), z)]) for z in (-h, h)])
+    elif isinstance(shape, coal.Sphere):
+        r = float(shape.radius)
+        v = np.array([[sx, sy, sz] for sx in (-r, r) for sy in (-r, r) for sz in (-r, r)], dtype=float)
+    else:
+        raise InvalidParameter(f"robot: a visual shape of kind {type(shape).__name__} cannot be fitted")
+    return v, np.asarray(ConvexHull(v).simplices, dtype=np.intp)
+
+
+def link_meshes(model: pin.Model, visual: pin.GeometryModel) -> dict[str, tuple[int, FloatArray, npt.NDArray[np.intp]]]:
+    """Every link's visual meshes in its joint's frame: ``{link: (joint id, vertices, triangles)}``."""
+    out: dict[str, tuple[int, list[FloatArray], list[npt.NDArray[np.intp]]]] = {}
+    for obj in visual.geometryObjects:
+        link = model.frames[obj.parentFrame].name
+        v, tri = _shape_mesh(obj.geometry, np.asarray(obj.meshScale, dtype=float))
+        M = obj.placement
+        _, vs, ts = out.setdefault(link, (int(obj.parentJoint), [], []))
+        ts.append(tri + sum(len(x) for x in vs))
+        vs.append(v @ np.asarray(M.rotation).T + np.asarray(M.translation))
+    return {k: (j, np.vstack(vs), np.vstack(ts)) for k, (j, vs, ts) in out.items()}
