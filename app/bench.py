@@ -403,7 +403,13 @@ def main(args: argparse.Namespace) -> int:
         raise InvalidParameter(f"--seed must be in [0, 2^63), got {args.seed}")
     if any(not 0 <= n <= 200 for n in args.obstacles):
         raise InvalidParameter(f"--obstacles must be in [0, 200], got {args.obstacles}")
-    robot = robot_model.load(geometry=args.geometry)
+    from app.core import robot_arg
+
+    robot = (
+        robot_model.load(geometry=args.geometry)
+        if robot_arg.is_lwa4(args)
+        else robot_arg.load(args.robot, args.geometry)
+    )
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores, load {info['load_average']}")
     path = "compiled (numba)" if compiled() else "plain Python (NUMBA_DISABLE_JIT=1)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.core import robot_arg
 from robot.objectives import METHODS
 
 DEFAULT_OBSTACLES = (1, 10, 100)
@@ -34,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--geometry", choices=("paper", "fitted"), default="paper", help="collision geometry (default: the paper's)"
     )
+    robot_arg.add_argument(parser)
     parser.add_argument("--no-paper-run", action="store_true", help="skip timing the section 6.2 run")
     parser.add_argument("--cold-start", action="store_true", help="also time a fresh process's first step")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the figures as JSON")

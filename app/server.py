@@ -251,7 +251,10 @@ def main(args: argparse.Namespace) -> int:
             print(f"lwa4-avoid serve: failed: {'; '.join(broken)}", file=sys.stderr, flush=True)
             return 1
         return 0
-    app = App(options, sessions=session_options_from_args(args)).start()
+    from app.core import robot_arg
+
+    robot = None if robot_arg.is_lwa4(args) else robot_arg.load(args.robot, options.geometry)
+    app = App(options, robot=robot, sessions=session_options_from_args(args)).start()
     stop = threading.Event()
 
     def _on_signal(signum: int, _frame: object) -> None:

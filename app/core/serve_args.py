@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from app.core import robot_arg
 from app.core.ranges import RANGES
 from app.core.scenes import SCENES
 from app.core.tasks import TASKS
@@ -45,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--compare", choices=("off", *baselines), default="off", help="baseline run by the ghost arm")
     parser.add_argument("--task", choices=TASKS, default=None, help="task (default: the scene's)")
     parser.add_argument("--compensation", choices=COMPENSATIONS, default="gravity", help="N of Eq. (11)")
+    robot_arg.add_argument(parser)
     parser.add_argument(
         "--geometry",
         choices=("fitted", "paper"),
