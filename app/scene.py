@@ -316,12 +316,12 @@ class SceneView:
         return cb
 
     # ------------------------------------------------------------------ per frame
-    def update(self, pub: Published, uids: list[int], show_capsules: bool, influence: float) -> None:
-        """Send one frame: arm poses, pairs, colours, task markers (one atomic message batch)."""
-        settings = pub.settings
-        ev = settings.escape_velocity()
-        s_ref = float(ev.escape_speed(np.array([settings.match_distance]))[0])
-        main_obj = settings.objective()
+    def update(
+        self, pub: Published, uids: list[int], show_capsules: bool, influence: float, pairs: bool = True
+    ) -> None:
+        """Send one frame: arm poses, colours, task markers and, if ``pairs``, the pair segments
+        and escape arrows (one atomic message batch; the server sends pairs at a lower rate than
+        poses, :data:`app.wire.PAIR_HZ`)."""
         with self._arm_lock, self.server.atomic():
             self.arm.update(pub.main.q, show_capsules)
             if pub.ghost is not None:
@@ -331,26 +331,35 @@ class SceneView:
                 self.ghost.set_visible(False)
                 for h in self.ghost.capsules:
                     h.visible = False
-            seg, rgb, arrows, _ = pair_geometry(pub.main, influence, main_obj.escape_speed, s_ref)
-            self._set_segments(self.segments, seg, rgb)
-            if len(arrows):
-                self.arrows.points = arrows.astype(np.float32)
-                self.arrows.colors = np.tile(np.array([[250, 200, 0]], np.uint8), (len(arrows), 1))
-            self.arrows.visible = len(arrows) > 0
-            near = pub.main.self_d < influence  # self-collision pairs drawn like the obstacle pairs
-            self_seg = pub.main.self_points[near]
-            rgb_self = np.where((pub.main.self_d[near] <= 0.0)[:, None], COLLISION_RGB, SELF_RGB).astype(np.uint8)
-            self._set_segments(self.self_segments, self_seg, rgb_self)
-            if pub.ghost is not None:
-                gseg, grgb, _, _ = pair_geometry(pub.ghost, influence, main_obj.escape_speed, s_ref)
-                self._set_segments(self.ghost_segments, gseg, grgb)
-            else:
-                self.ghost_segments.visible = False
+            if pairs:
+                self._update_pairs(pub, influence)
             with self._nodes_lock:
                 self._colour_obstacles(pub, uids)
                 self._place_spheres(pub, uids)
             self.desired.position = pub.main.x_d
             self._update_task(pub)
+
+    def _update_pairs(self, pub: Published, influence: float) -> None:
+        """The closest-point segments (obstacle and self pairs) and the escape arrows."""
+        settings = pub.settings
+        s_ref = float(settings.escape_velocity().escape_speed(np.array([settings.match_distance]))[0])
+        main_obj = settings.objective()
+        seg, rgb, arrows, _ = pair_geometry(pub.main, influence, main_obj.escape_speed, s_ref)
+        self._set_segments(self.segments, seg, rgb)
+        if len(arrows):
+            self.arrows.points = arrows.astype(np.float32)
+            if len(self.arrows.colors) != len(arrows):  # one colour: resent only when the count changes
+                self.arrows.colors = np.tile(np.array([[250, 200, 0]], np.uint8), (len(arrows), 1))
+        self.arrows.visible = len(arrows) > 0
+        near = pub.main.self_d < influence  # self-collision pairs drawn like the obstacle pairs
+        self_seg = pub.main.self_points[near]
+        rgb_self = np.where((pub.main.self_d[near] <= 0.0)[:, None], COLLISION_RGB, SELF_RGB).astype(np.uint8)
+        self._set_segments(self.self_segments, self_seg, rgb_self)
+        if pub.ghost is not None:
+            gseg, grgb, _, _ = pair_geometry(pub.ghost, influence, main_obj.escape_speed, s_ref)
+            self._set_segments(self.ghost_segments, gseg, grgb)
+        else:
+            self.ghost_segments.visible = False
 
     @staticmethod
     def _set_segments(handle: viser.LineSegmentsHandle, seg: FloatArray, rgb: npt.NDArray[np.uint8]) -> None:

@@ -37,7 +37,7 @@ from app.core.tasks import finite_tuple
 from app.gui import Panel
 from app.scene import SceneView
 from app.sim_thread import Published, SimThread
-from app.wire import PLOT_HZ
+from app.wire import PAIR_HZ, PLOT_HZ
 from robot import model as robot_model
 from robot.errors import InvalidParameter
 
@@ -341,7 +341,7 @@ class Session:
         return f"{self.label}: loop {st.loop_hz:.0f} Hz · real time ×{st.rtf:.2f}"
 
     def tick(self, sessions: str | None = None) -> None:
-        """One scene-updater tick (at :data:`FRAME_HZ`): poses when new, status and plots at their rates.
+        """One scene-updater tick (at :data:`FRAME_HZ`): poses when new; pairs, status, plots at their rates.
 
         Args:
             sessions: The server's session list for the status panel (None: not shown).
@@ -352,12 +352,14 @@ class Session:
         if rec is not None:
             rec[0].insert_sleep(now - self._last_wall)
         self._last_wall = now
+        n = self._ticks
         if pub is not self._last_pub:
             uids = [u for u, _ in self.obstacle_items()]
-            self.view.update(pub, uids, bool(self.panel.show_capsules.value), float(self.panel.influence.value))
+            pairs = n % max(round(FRAME_HZ / PAIR_HZ), 1) == 0
+            panel = self.panel
+            self.view.update(pub, uids, bool(panel.show_capsules.value), float(panel.influence.value), pairs)
             self._last_pub = pub
             self.frames_sent += 1
-        n = self._ticks
         if n % max(round(FRAME_HZ / PANEL_HZ), 1) == 0:
             self.panel.update_status(pub, sessions)
         if n % max(round(FRAME_HZ / PLOT_HZ), 1) == 0:

@@ -5,8 +5,9 @@ a readable window (:data:`PLOT_WINDOW_S`), are decimated to what a chart's width
 (:data:`PLOT_COLUMNS` pixel columns, each drawn from the smallest and the largest sample that
 falls in it, so that a short dip in a clearance stays visible), are sent in float32 and at
 :data:`PLOT_HZ`. With the page's four charts (26 arrays, the x axes included) that is about
-31 kB a second per client, the poses (~30 frames/s of a few hundred bytes) and the status text on top: the page
-stays under :data:`BUDGET_BYTES_S` per client (measured by ``app/server_bench.py``; see
+25 kB a second per client. The poses go at 30 frames/s (a few hundred bytes each), the
+closest-point segments and escape arrows at :data:`PAIR_HZ`, the status text at 5 Hz: the
+page stays under :data:`BUDGET_BYTES_S` per client (measured by ``app/server_bench.py``; see
 docs/PERFORMANCE.md). The full-rate history stays on the server for the CSV export.
 """
 
@@ -22,10 +23,12 @@ Float32Array = npt.NDArray[np.float32]
 
 PLOT_WINDOW_S = 20.0
 """Time shown by the live plots [s]."""
-PLOT_COLUMNS = 150
+PLOT_COLUMNS = 120
 """Pixel columns a chart is decimated to (about its width in the panel); two points each."""
 PLOT_HZ = 1.0
 """Plot updates per second [Hz] (each one resends every series whole)."""
+PAIR_HZ = 15.0
+"""Updates per second of the closest-point segments and escape arrows [Hz] (poses: 30 Hz)."""
 BUDGET_BYTES_S = 60_000
 """Websocket bytes per second per client the page must stay under at steady state [B/s]."""
 

@@ -1,0 +1,312 @@
+"""The server on the wire: bytes and frames per client in real browsers, and session capacity.
+
+``python -m app.server_bench --clients 1 10`` serves the page in this process and opens it in
+headless Chromium (Debian's ``/usr/bin/chromium`` driven by playwright; software WebGL), 1 then
+10 tabs at once, the plots folder open as the page starts. After a warm-up it counts, per tab,
+the websocket bytes and frames the page receives, the arm's pose updates among them (decoded
+from the page's own frames: :func:`pose_messages`), how often the arm's pose changes in the
+page's three.js scene and how many frames the page draws (both bound by software WebGL here),
+and meanwhile the server's real-time factor (simulated seconds per wall second).
+
+``python -m app.server_bench --capacity`` measures how many per-client sessions run at real
+time together: a server in ``--sessions per-client`` mode, light websocket clients (they
+read every message like a browser but render nothing) added one at a time; each added
+session must keep every session's real-time factor at :data:`REALTIME` or more. The largest
+such count is the machine's capacity (the default of ``--max-sessions`` comes from it).
+
+Both print a JSON report (``--json PATH`` also writes it); docs/PERFORMANCE.md quotes them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+ARM_NODE = "/arm/visual/link_1/link_2/link_3"
+"""A link whose pose changes with the first joints: its changes are the pose updates seen."""
+POSE_NODE = "/arm/visual/link_1/link_2"
+"""The frame of the arm's second link (turned by joint 1): its orientation updates are counted."""
+REALTIME = 0.97
+"""Real-time factor a session must keep to count as running at real time."""
+POSE_PROBE_JS = """([name]) => {
+  window.__poseChanges = 0;
+  let last = null;
+  const probe = () => {
+    const m = window.__viserMutable, r = m && m.nodeRefFromName[name];
+    const o = r && (r.current || r);
+    if (o && o.matrixWorld) {
+      o.updateWorldMatrix(true, false);
+      const key = o.matrixWorld.elements.join(",");
+      if (last !== null && key !== last) window.__poseChanges += 1;
+      last = key;
+    }
+  };
+  window.__poseProbe = setInterval(probe, 4);
+}"""
+"""Counts, every 4 ms, whether the link's world pose changed since the last look."""
+RENDER_FRAME_JS = "window.__viserTestpoints.rendererInfo.render.frame"
+"""Frames the page's renderer has drawn so far."""
+
+
+def pose_messages(frame: bytes, node: str) -> int:
+    """Orientation updates of ``node`` in one websocket frame of viser's wire format.
+
+    A frame is two little-endian uint64 sizes (the msgpack payload, then its zstd-compressed
+    form), the compressed payload, then raw binary buffers; the payload's ``messages`` are
+    viser's messages as dicts with a ``type``.
+    """
+    import msgspec
+    import zstandard
+
+    size, packed = int.from_bytes(frame[:8], "little"), int.from_bytes(frame[8:16], "little")
+    inner = msgspec.msgpack.decode(
+        zstandard.ZstdDecompressor().decompress(frame[16 : 16 + packed], max_output_size=size)
+    )
+    return sum(1 for m in inner["messages"] if m.get("type") == "SetOrientationMessage" and m.get("name") == node)
+
+
+def machine() -> dict[str, Any]:
+    """The machine the figures were measured on."""
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+
+
+def _rtf_sampler(get_t: Any, stop: threading.Event, out: list[tuple[float, float]]) -> None:
+    while not stop.wait(0.25):
+        out.append((time.perf_counter(), float(get_t())))
+
+
+def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "paper-6.2") -> dict[str, Any]:
+    """Open the page in ``n_clients`` headless Chromium tabs; per-tab traffic and the server's RTF.
+
+    Args:
+        n_clients: Tabs open at once.
+        seconds: Measured window [s] (after ``warmup`` [s] for the scene and the first plots).
+        scene: Preset scene served (on its loop task, so that the arm keeps moving).
+    """
+    from playwright.sync_api import sync_playwright
+
+    from app.core.settings import ServeOptions, Settings
+    from app.server import App
+
+    app = App(ServeOptions(port=0, scene=scene, export_dir="out/exports", settings=Settings(task="loop"))).start()
+    url = f"http://127.0.0.1:{app.port}/"
+    counts = [{"bytes": 0, "frames": 0, "poses": 0} for _ in range(n_clients)]
+    counting = threading.Event()
+
+    def counter(k: int) -> Any:
+        def on_frame(payload: str | bytes) -> None:
+            if counting.is_set():
+                counts[k]["bytes"] += len(payload)
+                counts[k]["frames"] += 1
+                if isinstance(payload, bytes):
+                    counts[k]["poses"] += pose_messages(payload, POSE_NODE)
+
+        return lambda ws: ws.on("framereceived", on_frame)
+
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            pages = []
+            for k in range(n_clients):
+                page = browser.new_page(viewport={"width": 1400, "height": 900})
+                page.on("websocket", counter(k))
+                page.goto(url)
+                pages.append(page)
+            for page in pages:
+                page.wait_for_function(f"!!window.__viserMutable?.nodeRefFromName[{ARM_NODE!r}]", timeout=120000)
+                page.evaluate(POSE_PROBE_JS, [ARM_NODE])
+            pages[0].wait_for_timeout(warmup * 1000)  # playwright delivers events while it waits
+            samples: list[tuple[float, float]] = []
+            stop = threading.Event()
+            sampler = threading.Thread(
+                target=_rtf_sampler, args=(lambda: app.session.sim.latest.main.t, stop, samples), daemon=True
+            )
+            poses0 = [page.evaluate("window.__poseChanges") for page in pages]
+            renders0 = [page.evaluate(RENDER_FRAME_JS) for page in pages]
+            frames0 = app.session.frames_sent
+            counting.set()
+            t0 = time.perf_counter()
+            sampler.start()
+            while time.perf_counter() - t0 < seconds:
+                pages[0].wait_for_timeout(100)
+            counting.clear()
+            wall = time.perf_counter() - t0
+            renders = [(page.evaluate(RENDER_FRAME_JS) - r0) / wall for page, r0 in zip(pages, renders0, strict=True)]
+            poses = [
+                (page.evaluate("window.__poseChanges") - p0) / wall for page, p0 in zip(pages, poses0, strict=True)
+            ]
+            frames_sent = (app.session.frames_sent - frames0) / wall
+            stop.set()
+            sampler.join()
+            browser.close()
+    finally:
+        app.close(timeout=2.0)
+    rtf = (samples[-1][1] - samples[0][1]) / (samples[-1][0] - samples[0][0]) if len(samples) > 1 else float("nan")
+    bytes_s = [c["bytes"] / wall for c in counts]
+    frames_s = [c["frames"] / wall for c in counts]
+    return {
+        "clients": n_clients,
+        "seconds": round(wall, 2),
+        "bytes_per_s": _spread(bytes_s, 0),
+        "frames_per_s": _spread(frames_s, 1),
+        "pose_updates_received_per_s": _spread([c["poses"] / wall for c in counts], 1),
+        "pose_changes_drawn_per_s": _spread(poses, 1),
+        "rendered_frames_per_s": _spread(renders, 1),
+        "server_pose_frames_per_s": round(frames_sent, 1),
+        "server_rtf": round(rtf, 3),
+    }
+
+
+def _spread(values: list[float], digits: int) -> dict[str, float]:
+    return {
+        "mean": round(statistics.fmean(values), digits),
+        "min": round(min(values), digits),
+        "max": round(max(values), digits),
+    }
+
+
+def _light_client(url: str, stop: threading.Event) -> threading.Thread:
+    """A websocket client that reports a camera (viser then counts it) and reads everything."""
+    import msgspec
+    import viser
+    from websockets.sync.client import connect
+
+    ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], open_timeout=20)  # type: ignore[list-item]
+    ws.recv(timeout=20)
+    camera = {
+        "type": "ViewerCameraMessage",
+        "wxyz": (1.0, 0.0, 0.0, 0.0),
+        "position": (1.0, -1.0, 1.0),
+        "fov": 1.0,
+        "near": 0.01,
+        "far": 100.0,
+        "image_height": 480,
+        "image_width": 640,
+        "look_at": (0.0, 0.0, 0.5),
+        "up_direction": (0.0, 0.0, 1.0),
+    }
+    ws.send(msgspec.msgpack.encode(camera))
+
+    def read() -> None:
+        try:
+            while not stop.is_set():
+                try:
+                    ws.recv(timeout=0.5)
+                except TimeoutError:
+                    continue
+        except Exception:
+            return
+        finally:
+            ws.close()
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    return t
+
+
+def capacity(max_sessions: int = 12, seconds: float = 4.0, warmup: float = 2.0) -> dict[str, Any]:
+    """Per-client sessions at real time together, added one light client at a time.
+
+    Args:
+        max_sessions: Most sessions tried.
+        seconds: Window each count is measured over [s] (after ``warmup`` [s]).
+    """
+    from app.core.settings import ServeOptions, Settings
+    from app.server import App
+    from app.sessions import SessionOptions
+
+    app = App(
+        ServeOptions(port=0, export_dir="out/exports", settings=Settings(task="loop")),
+        sessions=SessionOptions("per-client", max_sessions),
+    ).start()
+    url = f"ws://127.0.0.1:{app.port}"
+    stop = threading.Event()
+    readers: list[threading.Thread] = []
+    rows: list[dict[str, Any]] = []
+    best = 0
+    try:
+        for k in range(1, max_sessions + 1):
+            readers.append(_light_client(url, stop))
+            t_end = time.monotonic() + 30
+            while len(app.sessions()) < k and time.monotonic() < t_end:
+                time.sleep(0.05)
+            time.sleep(warmup)
+            sessions = app.sessions()
+            t0 = [(s, s.sim.latest.main.t) for s in sessions]
+            w0 = time.perf_counter()
+            time.sleep(seconds)
+            wall = time.perf_counter() - w0
+            rtfs = [(s.sim.latest.main.t - t) / wall for s, t in t0]
+            row = {
+                "sessions": len(sessions),
+                "min_rtf": round(min(rtfs), 3),
+                "mean_rtf": round(statistics.fmean(rtfs), 3),
+            }
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            if min(rtfs) < REALTIME:
+                break
+            best = len(sessions)
+    finally:
+        stop.set()
+        for r in readers:
+            r.join(2)
+        app.close(timeout=3.0)
+    return {"capacity": best, "realtime_threshold": REALTIME, "rows": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.server_bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--clients", type=int, nargs="*", default=[1, 10], help="tab counts to measure (default 1 10)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="measured window per count [s]")
+    parser.add_argument("--capacity", action="store_true", help="measure per-client session capacity instead")
+    parser.add_argument("--max-sessions", type=int, default=12, help="most sessions the capacity run tries")
+    parser.add_argument("--json", default=None, help="also write the report to this file")
+    args = parser.parse_args(argv)
+    report: dict[str, Any] = {"machine": machine()}
+    if args.capacity:
+        report["capacity"] = capacity(args.max_sessions)
+    else:
+        report["browsers"] = []
+        for n in args.clients:
+            row = browsers(n, args.seconds)
+            print(json.dumps(row), flush=True)
+            report["browsers"].append(row)
+    text = json.dumps(report, indent=1)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
