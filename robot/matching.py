@@ -31,14 +31,14 @@ import numpy.typing as npt
 
 from robot.errors import InvalidParameter
 from robot.model import RobotModel
-from robot.objectives import METHODS, EscapeVelocity, Objective, make_objective
+from robot.objectives import METHODS, Objective, make_objective
 from robot.params import param
 from robot.sim import Obstacles, SimParams, Simulation
 
 FloatArray = npt.NDArray[np.float64]
 
-BASELINES = tuple(name for name in METHODS if name != EscapeVelocity.name)
-"""Names of the objectives that have a gain k (every method but the escape velocity)."""
+BASELINES = tuple(name for name, cls in METHODS.items() if "gain" in cls.__dataclass_fields__)
+"""Names of the objectives that have a gain k (the distance objectives of section 2)."""
 
 
 def _check_baseline(method: str) -> None:

@@ -322,7 +322,8 @@ def _check_motions(motions: Sequence[Motion]) -> tuple[Motion, ...]:
 
 
 def obstacles_at(motions: Sequence[Motion], radii: Sequence[float] | None, t: float) -> Obstacles:
-    """The obstacles of ``motions`` at time ``t`` [s] (centres, radii [m], velocities [m/s]).
+    """The obstacles of ``motions`` at time ``t`` [s] (centres, radii [m], velocities [m/s],
+    accelerations [m/s^2] as central differences of the velocities over ``ACCELERATION_STEP``).
 
     Raises:
         InvalidParameter: a motion without ``position``/``velocity``, radii of another count,
@@ -333,7 +334,15 @@ def obstacles_at(motions: Sequence[Motion], radii: Sequence[float] | None, t: fl
         return Obstacles.of(np.zeros((0, 3)))
     c = np.array([m.position(t) for m in ms])
     w = np.array([m.velocity(t) for m in ms])
-    return Obstacles.of(c, None if radii is None else list(radii), w)
+    h = ACCELERATION_STEP
+    a = (np.array([m.velocity(t + h) for m in ms]) - np.array([m.velocity(t - h) for m in ms])) / (2.0 * h)
+    return Obstacles.of(c, None if radii is None else list(radii), w, a)
+
+
+ACCELERATION_STEP = 5e-4
+"""Half-width of the central difference that gives a scripted obstacle's acceleration [s]: half
+the default step, so that a velocity jump (a motion starting from rest) shows as the acceleration
+that reaches the new velocity in one step."""
 
 
 class PositionFilter:

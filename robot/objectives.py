@@ -161,7 +161,48 @@ class ReciprocalDistance(_Compiled):
         return float(self.gain), float(self.d_min), 0.0
 
 
-METHODS: dict[str, type] = {cls.name: cls for cls in (EscapeVelocity, ReciprocalDistance, MinDistance, SquaredDistance)}
+@dataclass(frozen=True)
+class BarrierQp(_Compiled):
+    """The control-barrier QP (``cbf-qp``): no obstacle term in g (the null space only damps
+    self-motion through K_N); each step a QP keeps the command closest, in the metric of M, to
+    what Eq. (11)-(13) command, subject to a barrier on every pair distance in range and the
+    arm's limits (:mod:`robot.qp`, :mod:`robot.kernels.barrier`).
+
+    ``escape_speed`` is zero: the obstacles act through the QP's constraints, not through g.
+    """
+
+    k1: float = default("cbf_k1")
+    """Barrier damping [1/s]."""
+    k2: float = default("cbf_k2")
+    """Barrier stiffness [1/s^2]."""
+    d_safe: float = default("d_safe")
+    """Clearance kept to every obstacle [m]."""
+    influence: float = default("cbf_influence")
+    """Pair distance below which a link-obstacle pair enters the QP [m]."""
+    slack_weight: float = default("slack_weight")
+    """Linear penalty on the slack [N·m·s^2/m]."""
+    name: ClassVar[str] = "cbf-qp"
+    kernel_code: ClassVar[int] = K.OBJ_NONE
+
+    def __post_init__(self) -> None:
+        param("cbf_k1").check(self.k1, "k1")
+        param("cbf_k2").check(self.k2, "k2")
+        param("d_safe").check(self.d_safe)
+        param("cbf_influence").check(self.influence, "influence")
+        param("slack_weight").check(self.slack_weight)
+        if self.influence <= self.d_safe:
+            raise InvalidParameter(
+                f"influence ({self.influence:g} m) must exceed d_safe ({self.d_safe:g} m): "
+                "a pair must enter the QP before it reaches the safe distance"
+            )
+
+    def kernel_prm(self) -> tuple[float, float, float]:
+        return 0.0, 0.0, 0.0
+
+
+METHODS: dict[str, type] = {
+    cls.name: cls for cls in (EscapeVelocity, ReciprocalDistance, MinDistance, SquaredDistance, BarrierQp)
+}
 """Objective classes by their result-file name."""
 
 

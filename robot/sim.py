@@ -31,20 +31,22 @@ from robot import kernels as K
 from robot.distances import PairDistances, by_group, distances_at
 from robot.errors import InvalidParameter, SimulationDiverged, check_range
 from robot.model import RobotModel, q0_of
-from robot.objectives import EscapeVelocity, Objective
+from robot.objectives import BarrierQp, EscapeVelocity, Objective
+from robot.obstacles import MAX_OBSTACLES, NO_OBSTACLES, Obstacles
 from robot.params import default, param
+from robot.qp import BarrierFilter
 from robot.state import Recorder, SimState, Snapshot, StepOutputs
 from robot.trajectory import Hold, Trajectory
 
 FloatArray = npt.NDArray[np.float64]
 
-MAX_OBSTACLES = 200
-"""Upper bound on obstacles per simulation."""
 MAX_TASK_ERROR = 0.5
 """Tip error beyond the unavoidable one (a goal out of reach) at which the closed loop is
 declared diverged [m]; see :func:`robot.kernels.error_bound`."""
 MAX_JOINT_SPEED = 50.0
 """Joint speed beyond which the closed loop is declared diverged [rad/s]."""
+QP_STATUS = ("off", "solved", "slack", "failed")
+"""Snapshot names of the QP's status codes (``robot.kernels.QP_*``)."""
 MAX_RECORD_ROWS = 2_000_000
 """Largest recorder capacity (rows); the recorder is a preallocated ring buffer."""
 
@@ -81,72 +83,6 @@ class SimParams:
             raise InvalidParameter(
                 f"objective must be one of the objectives of robot.objectives, got {self.objective!r}"
             )
-
-
-@dataclass(frozen=True, eq=False)
-class Obstacles:
-    """Sphere obstacles.
-
-    Attributes:
-        centres: ``(n, 3)`` [m].
-        radii: ``(n,)`` [m] (0 = the paper's point obstacles).
-        table: ``(n, 4)`` centre and radius, as the kernels read them.
-        velocities: ``(n, 3)`` [m/s]: how each obstacle moves (zeros for static ones). The
-            step itself reads positions only; the motion reaches it through the positions
-            (a scripted motion or a smoothed drag updates them every step).
-    """
-
-    centres: FloatArray
-    radii: FloatArray
-    table: FloatArray = field(repr=False)
-    velocities: FloatArray = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
-
-    @staticmethod
-    def of(centres: object, radii: object | None = None, velocities: object | None = None) -> Obstacles:
-        """Validate and build; ``radii`` and ``velocities`` default to zeros.
-
-        Raises:
-            InvalidParameter: not numbers, not ``(n, 3)``, more than ``MAX_OBSTACLES``, a
-                centre coordinate or a radius outside the parameter table's range (NaN and
-                inf included).
-        """
-        try:
-            c = np.array(centres, dtype=float)
-            r = np.zeros(c.size // 3) if radii is None else np.array(radii, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise InvalidParameter(f"obstacle centres and radii must be numbers, got {centres!r}, {radii!r}") from None
-        if c.size % 3 or (c.ndim > 1 and c.shape[-1] != 3):
-            raise InvalidParameter(f"obstacle centres must have shape (n, 3) [m], got shape {c.shape}")
-        c = c.reshape(-1, 3)
-        if len(r) != len(c):
-            raise InvalidParameter(f"got {len(c)} obstacle centres but {len(r)} radii")
-        if len(c) > MAX_OBSTACLES:
-            raise InvalidParameter(f"at most {MAX_OBSTACLES} obstacles, got {len(c)}")
-        pc, pr = param("obstacle_coordinate"), param("obstacle_radius")
-        ok_c = np.isfinite(c) & (c >= pc.lo) & (c <= pc.hi)
-        if not ok_c.all():
-            bad = c[~ok_c.all(axis=1)][0]
-            raise InvalidParameter(
-                f"obstacle centres must be finite and in [{pc.lo:g}, {pc.hi:g}] m per axis, got {tuple(bad.tolist())}"
-            )
-        ok_r = np.isfinite(r) & (r >= pr.lo) & (r <= pr.hi)
-        if not ok_r.all():
-            raise InvalidParameter(f"obstacle radii must be in [{pr.lo:g}, {pr.hi:g}] m, got {r[~ok_r][0]}")
-        try:
-            w = np.zeros_like(c) if velocities is None else np.array(velocities, dtype=float).reshape(-1, 3)
-        except (TypeError, ValueError):
-            raise InvalidParameter(f"obstacle velocities must be (n, 3) numbers [m/s], got {velocities!r}") from None
-        if w.shape != c.shape or not np.isfinite(w).all() or (np.abs(w) > 100.0).any():
-            raise InvalidParameter(
-                f"obstacle velocities must be {len(c)} finite 3-vectors in [-100, 100] m/s, got {velocities!r}"
-            )
-        return Obstacles(c, r, np.ascontiguousarray(np.column_stack([c, r]).reshape(-1, 4)), w)
-
-    def __len__(self) -> int:
-        return len(self.radii)
-
-
-NO_OBSTACLES = Obstacles.of(np.zeros((0, 3)))
 
 
 __all__ = ["MAX_OBSTACLES", "NO_OBSTACLES", "Obstacles", "Recorder", "SimParams", "SimState", "Simulation", "Snapshot"]
@@ -257,9 +193,22 @@ class Simulation:
         prm[K.P_LIMIT_MARGIN] = cp.limit_margin
         prm[K.P_A_MAX] = cp.max_joint_acceleration
         prm[K.P_TORQUE_SAT] = 1.0 if p.torque_limits == "saturate" else 0.0
+        qp = p.objective if isinstance(p.objective, BarrierQp) else None
+        if qp is not None:  # the QP keeps the limits itself: the command it filters is the plain Eq. (11)
+            prm[K.P_QP], prm[K.P_LIMITS] = 1.0, 0.0
+            prm[K.P_CBF_K1], prm[K.P_CBF_K2], prm[K.P_CBF_D_SAFE] = qp.k1, qp.k2, qp.d_safe
+            prm[K.P_CBF_INFLUENCE], prm[K.P_CBF_SLACK_WEIGHT] = qp.influence, qp.slack_weight
+        self._new_filter(len(self.obstacles))
         self._gravity_only = cp.compensation == "gravity"
         # Addresses of this simulation's own pin.Data arrays, read in place by the kernels.
         self._ptrs = K.pointer_table(self._data, self.collision.pose_joints, cp.compensation)
+
+    def _new_filter(self, n_obs: int) -> None:
+        """A fresh QP for ``n_obs`` obstacles when the method is ``cbf-qp`` (else none)."""
+        self._filter = None
+        if self._prm[K.P_QP] > 0.0:
+            c = self.collision
+            self._filter = BarrierFilter(int(self.model.nv), len(c), n_obs, len(c.self_pairs))
 
     def _start_rotation(self) -> FloatArray:
         """The tool's world rotation at the initial configuration (what "pose" holds)."""
@@ -292,6 +241,7 @@ class Simulation:
             self._set_prm(self._params)  # "pose" holds the orientation at the new start
         s = self.state
         s.buf[:] = 0.0
+        s.clock[K.C_QP_MIN_CLEARANCE], s.clock[K.C_QP_MAX_VIOLATION] = np.inf, -np.inf
         s.st[K.ST_Q] = self.q_init
         for o in s.outputs:
             o.clear()
@@ -387,6 +337,7 @@ class Simulation:
             self.state = s.resized(self._n_pairs(n), outputs)
             self.state.cur = s.cur
             self.recorder.use_clock(self.state.clock)
+            self._new_filter(n)
         self.obstacles = obstacles
 
     # ----------------------------------------------------------------- step
@@ -415,6 +366,8 @@ class Simulation:
         o = s.outputs[1 - s.cur]
         ptrs, prm, geo, pairs, obs = self._ptrs, self._prm, self._geo, self._pair_index, self.obstacles.table
         K.control_step(ptrs, prm, geo, pairs, obs, self._task, self._limits, s.buf, o.buf)
+        if self._filter is not None:
+            self._filter.step(ptrs, prm, geo, pairs, self.obstacles.motion, self._limits, s.buf, o.buf)
         pin.aba(model, data, q, v, o.vecs[K.V_TAU])
         if K.plant_step(ptrs, prm, geo, pairs, len(obs), self._limits, s.buf, o.buf, self.recorder.rows):
             raise SimulationDiverged(
@@ -468,10 +421,33 @@ class Simulation:
             saturated_joints=int(o.scal[K.S_N_SAT]),
             self_collisions=int(s.clock[K.C_SELF_COLLISIONS]),
             self_d=o.self_out[:, K.SELF_D].copy(),
+            qp_status=QP_STATUS[int(o.scal[K.S_QP_STATUS])],
+            qp_slack=float(o.scal[K.S_QP_SLACK]),
+            qp_rows=int(o.scal[K.S_QP_ROWS]),
             self_points=np.stack(
                 [o.self_out[:, K.SELF_PA : K.SELF_PA + 3], o.self_out[:, K.SELF_PB : K.SELF_PB + 3]], axis=1
             ),
         )
+
+    def qp_report(self) -> dict[str, float | int]:
+        """The barrier QP's figures since the last reset (empty unless the method is ``cbf-qp``).
+
+        ``qp_slack_steps``: steps relaxed through the slack; ``qp_failed_steps``: steps the solver
+        did not solve; ``qp_max_slack``: the largest slack [m/s^2]; over the steps solved without
+        slack, ``qp_min_clearance_mm``, the smallest link-obstacle distance, and
+        ``qp_max_shortfall_mm``, the largest shortfall of any pair below its safe distance
+        (d_safe for an obstacle pair; negative: never reached).
+        """
+        if self._prm[K.P_QP] <= 0.0:
+            return {}
+        c = self.state.clock
+        return {
+            "qp_slack_steps": int(c[K.C_QP_SLACK_STEPS]),
+            "qp_failed_steps": int(c[K.C_QP_FAILED_STEPS]),
+            "qp_max_slack": round(float(c[K.C_QP_MAX_SLACK]), 6),
+            "qp_min_clearance_mm": round(float(c[K.C_QP_MIN_CLEARANCE]) * 1000.0, 4),
+            "qp_max_shortfall_mm": round(float(c[K.C_QP_MAX_VIOLATION]) * 1000.0, 4),
+        }
 
     def limit_report(self) -> dict[str, float | int]:
         """The arm's limit figures since the last reset, as every summary reports them.

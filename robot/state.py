@@ -29,7 +29,7 @@ class Recorder:
 
     FIELDS = (
         "t", "x", "x_d", "error", "e_N_norm", "damping2", "self_min", "task_scale", "ns_scale", "orientation_error",
-        "v", "q", "tau", "link_min", "distance",
+        "qp_status", "qp_slack", "v", "q", "tau", "link_min", "distance",
     )  # fmt: skip
 
     def __init__(self, capacity: int, nv: int, n_links: int, n_obs: int, clock: FloatArray) -> None:
@@ -132,6 +132,12 @@ class Snapshot:
     """Distance of every self-collision pair ``(S,)`` [m]."""
     self_points: FloatArray = field(default_factory=lambda: np.zeros((0, 2, 3)))
     """Closest points of every self-collision pair on its two primitives ``(S, 2, 3)`` [m]."""
+    qp_status: str = "off"
+    """The barrier QP's last step: "off" (another method), "solved", "slack" (relaxed), "failed"."""
+    qp_slack: float = 0.0
+    """The QP's slack [m/s^2] (NaN when it failed)."""
+    qp_rows: int = 0
+    """Barrier rows in range at the last step."""
 
 
 class StepOutputs:

@@ -55,7 +55,7 @@ def test_baseline_gradients() -> None:
 
 
 def test_methods_by_name() -> None:
-    assert set(METHODS) == {"escape-velocity", "reciprocal", "min-distance", "squared-distance"}
+    assert set(METHODS) == {"escape-velocity", "reciprocal", "min-distance", "squared-distance", "cbf-qp"}
     obj = make_objective("escape-velocity", v_m=5.0, length_scale=0.1, gain=3.0)
     assert obj == EscapeVelocity(v_m=5.0, length_scale=0.1)
     with pytest.raises(InvalidParameter, match="method must be one of"):

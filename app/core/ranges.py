@@ -19,6 +19,10 @@ RANGES: dict[str, Param] = {
     "kn": param("kn").narrow(0.0, 5000.0),
     "damping": param("damping").narrow(0.0, 0.5),
     "task_speed": param("task_speed").narrow(0.01, 0.5),
+    "cbf_k1": param("cbf_k1").narrow(1.0, 200.0),
+    "cbf_k2": param("cbf_k2").narrow(1.0, 10000.0),
+    "d_safe": param("d_safe").narrow(0.0, 0.2),
+    "cbf_influence": param("cbf_influence").narrow(0.05, 1.0),
 }
 """Every numeric live setting: the page's sliders clamp to these. The gain ranges deliberately
 include unstable values (e.g. Kv > ~2000 1/s at dt = 1 ms): the loop then stops with

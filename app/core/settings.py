@@ -24,11 +24,12 @@ from app.core.tasks import TASKS, TaskName
 from robot import controller as ctl
 from robot.errors import InvalidParameter, check_range
 from robot.matching import equal_escape_speed_gain
-from robot.objectives import METHODS, EscapeVelocity, Objective, make_objective
+from robot.objectives import METHODS, BarrierQp, EscapeVelocity, Objective, make_objective
 from robot.sim import SimParams
 
 BASELINES: tuple[str, ...] = tuple(m for m in METHODS if m != EscapeVelocity.name)
-"""The three distance-based objectives of section 2."""
+"""The methods the ghost arm can run beside the escape velocity: the three distance-based
+objectives of section 2 and the control-barrier QP."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,14 @@ class Settings:
     """Cruise speed of the line tasks [m/s]."""
     compare: str = "off"
     """Baseline run by the ghost arm, or "off"."""
+    cbf_k1: float = RANGES["cbf_k1"].default
+    """Barrier damping k1 of the QP method [1/s]."""
+    cbf_k2: float = RANGES["cbf_k2"].default
+    """Barrier stiffness k2 of the QP method [1/s^2]."""
+    d_safe: float = RANGES["d_safe"].default
+    """Clearance the QP method keeps [m]."""
+    cbf_influence: float = RANGES["cbf_influence"].default
+    """Distance within which a pair enters the QP [m]."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -102,12 +111,15 @@ class Settings:
         """The sub-task objective of ``method`` (default: the main arm's).
 
         A baseline's gain follows the rule *equal escape speed at d_ref* (d_ref =
-        ``match_distance``), capped at the table's largest gain.
+        ``match_distance``), capped at the table's largest gain; the QP method takes its barrier
+        parameters from these settings.
         """
         method = self.method if method is None else method
         ev = self.escape_velocity()
         if method == EscapeVelocity.name:
             return ev
+        if method == BarrierQp.name:
+            return BarrierQp(k1=self.cbf_k1, k2=self.cbf_k2, d_safe=self.d_safe, influence=self.cbf_influence)
         return make_objective(method, gain=equal_escape_speed_gain(method, ev, self.match_distance))
 
     def sim_params(self, method: str | None = None) -> SimParams:

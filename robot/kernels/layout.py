@@ -69,7 +69,7 @@ PAIR_N = 7
 SELF_D, SELF_PA, SELF_PB, SELF_U = 0, 1, 4, 7
 SELF_N = 10
 # Objective codes (each objective class declares its own, see robot.objectives).
-OBJ_ESCAPE, OBJ_RECIPROCAL, OBJ_MIN, OBJ_SQUARED, OBJ_REFERENCED = 0, 1, 2, 3, 4
+OBJ_ESCAPE, OBJ_RECIPROCAL, OBJ_MIN, OBJ_SQUARED, OBJ_REFERENCED, OBJ_NONE = 0, 1, 2, 3, 4, 5
 # Task codes (each trajectory class declares its own, see robot.trajectory).
 TASK_HOLD, TASK_LINE, TASK_TARGET = 0, 1, 2
 # Task table (TASK_N,): code, then per task:
@@ -117,7 +117,10 @@ P_DIR_D = 47  # the world direction it is held along (3)
 P_ROT_D = 50  # the tool's desired world rotation for ORIENT_POSE, row-major (9)
 P_AXES = 59  # the task rows (up to 6): 0-2 position x, y, z; 3-5 rotation about world x, y, z
 P_SELF_INFLUENCE = 65  # distance within which a self-collision pair pushes [m]
-P_N = 66
+# The control-barrier QP (robot.kernels.barrier): on/off, k1 [1/s], k2 [1/s^2], d_safe [m],
+# influence distance [m], slack penalty [N·m·s^2/m].
+P_QP, P_CBF_K1, P_CBF_K2, P_CBF_D_SAFE, P_CBF_INFLUENCE, P_CBF_SLACK_WEIGHT = 66, 67, 68, 69, 70, 71
+P_N = 72
 ORIENT_NONE, ORIENT_LEVEL, ORIENT_POSE = 0, 1, 2
 # Pointer table ``ptrs`` (int64): addresses of the arrays Pinocchio fills in its own Data
 # (Eigen, column-major), read in place without a Python-to-C++ copy: the world-frame joint
@@ -156,8 +159,13 @@ C_T, C_STEPS, C_COLLISIONS, C_HAS_GPREV, C_REC_COUNT, C_AT_LIMIT, C_TORQUE_OVER,
     C_SELF_COLLISIONS,  # self-collision pairs that started touching
     C_TORQUE_OVER_STEPS,  # steps with a torque past its effort limit
     C_MAX_TORQUE_STEP,  # largest one-step change of a joint torque, the first step from rest not counted [N·m]
-) = range(9, 18)
-C_N = 18
+    C_QP_SLACK_STEPS,  # steps the QP relaxed its barriers through the slack
+    C_QP_FAILED_STEPS,  # steps the QP solver did not solve (the command fell back to the clipped Eq. 11)
+    C_QP_MAX_SLACK,  # largest slack [m/s^2]
+    C_QP_MIN_CLEARANCE,  # smallest pair distance on steps solved without slack [m]
+    C_QP_MAX_VIOLATION,  # largest d_safe - d on steps solved without slack (<= 0 when clear) [m]
+) = range(9, 23)
+C_N = 23
 # Joint vectors ``vecs`` (V_N, nv) written by the control step.
 V_G, V_EN, V_QDD, V_TAU, V_E = range(5)
 V_N = 5
@@ -166,14 +174,22 @@ S_DAMPING2, S_SIGMA_MIN, S_ERROR, S_X, S_XD, S_XD_D, S_XDD_D = 0, 1, 2, 3, 6, 9,
 S_TASK_SCALE, S_NS_SCALE, S_N_SAT = 15, 16, 17  # limits: task scale, null-space scale, saturated joints
 S_ORIENT_ERROR = 18  # orientation error [rad] (angle to the held direction or pose)
 S_ORIENT_E = 19  # orientation error vector, world frame (3) [rad]
-S_N = 22
+# QP: status (QP_* code), slack [m/s^2], barrier rows in range, solver iterations.
+# S_QP_MIN_D: smallest distance of a pair the QP can move; S_QP_SHORTFALL: its largest d_safe - d.
+S_QP_STATUS, S_QP_SLACK, S_QP_ROWS, S_QP_ITER, S_QP_MIN_D, S_QP_SHORTFALL = 22, 23, 24, 25, 26, 27
+S_N = 28
+QP_OFF, QP_SOLVED, QP_SLACKED, QP_FAILED = 0, 1, 2, 3
+SELF_D_SAFE_FRACTION = 0.2
+"""The QP's safe distance of a self pair as a fraction of its influence distance (the obstacles'
+d_safe is sized for a person, far more than two links of one arm need)."""
 # State rows ``st`` (ST_N, nv): q, v, g and tau of the previous step.
 ST_Q, ST_V, ST_GPREV, ST_TAUPREV = 0, 1, 2, 3
 ST_N = 4
 # Recorder columns: fixed scalars first, then blocks whose size depends on the model.
 R_T, R_X, R_XD, R_ERROR, R_EN, R_DAMPING2, R_SELF_MIN, R_TASK_SCALE, R_NS_SCALE = 0, 1, 4, 7, 8, 9, 10, 11, 12
 R_ORIENT_ERROR = 13
-R_FIXED = 14
+R_QP_STATUS, R_QP_SLACK = 14, 15
+R_FIXED = 16
 
 
 def state_layout(nv: int, n_pairs: int) -> dict[str, slice]:
@@ -225,8 +241,31 @@ def record_layout(nv: int, n_groups: int, n_obs: int) -> dict[str, slice]:
         "task_scale": slice(R_TASK_SCALE, R_TASK_SCALE + 1),
         "ns_scale": slice(R_NS_SCALE, R_NS_SCALE + 1),
         "orientation_error": slice(R_ORIENT_ERROR, R_ORIENT_ERROR + 1),
+        "qp_status": slice(R_QP_STATUS, R_QP_STATUS + 1),
+        "qp_slack": slice(R_QP_SLACK, R_QP_SLACK + 1),
     }
     for name, n in (("v", nv), ("q", nv), ("tau", nv), ("link_min", n_groups), ("distance", n_groups * n_obs)):
         out[name] = slice(c, c + n)
         c += n
     return out
+
+
+@_jit
+def _views(
+    prm: FloatArray, geo: FloatArray, pair_index: FloatArray, n_obs: int, state: FloatArray, out: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Named views of the flat state and output buffers (see :func:`state_layout`, :func:`output_layout`)."""
+    nv = int(prm[P_NV])
+    n_prim, n_self = geo.shape[0], pair_index.shape[0]
+    c = ST_N * nv
+    st = state[:c].reshape((ST_N, nv))
+    clock = state[c : c + C_N]
+    colliding = state[c + C_N : c + C_N + n_prim * n_obs + n_self]
+    a = V_N * nv
+    b = a + S_N
+    e = b + n_prim * n_obs * PAIR_N
+    vecs = out[:a].reshape((V_N, nv))
+    scal = out[a:b]
+    pairs = out[b:e].reshape((n_prim, n_obs, PAIR_N))
+    self_out = out[e : e + n_self * SELF_N].reshape((n_self, SELF_N))
+    return st, clock, colliding, vecs, scal, pairs, self_out

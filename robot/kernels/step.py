@@ -9,6 +9,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from robot.kernels.barrier import count_qp
 from robot.kernels.control import (
     computed_torque,
     damped_pinv,
@@ -29,7 +30,6 @@ from robot.kernels.layout import (
     C_MAX_SPEED_RATIO,
     C_MAX_TORQUE_RATIO,
     C_MAX_TORQUE_STEP,
-    C_N,
     C_NS_SCALED_STEPS,
     C_REC_COUNT,
     C_SELF_COLLISIONS,
@@ -63,6 +63,7 @@ from robot.kernels.layout import (
     P_N_GROUPS,
     P_NV,
     P_ORIENT,
+    P_QP,
     P_REACH,
     P_REACH_CENTRE,
     P_RECORD_EVERY,
@@ -75,7 +76,6 @@ from robot.kernels.layout import (
     P_TOOL_ROT,
     P_TORQUE_SAT,
     PAIR_D,
-    PAIR_N,
     PT_A,
     PT_DJ,
     PT_J,
@@ -88,6 +88,8 @@ from robot.kernels.layout import (
     R_FIXED,
     R_NS_SCALE,
     R_ORIENT_ERROR,
+    R_QP_SLACK,
+    R_QP_STATUS,
     R_SELF_MIN,
     R_T,
     R_TASK_SCALE,
@@ -95,30 +97,29 @@ from robot.kernels.layout import (
     R_XD,
     S_DAMPING2,
     S_ERROR,
-    S_N,
     S_N_SAT,
     S_NS_SCALE,
     S_ORIENT_E,
     S_ORIENT_ERROR,
+    S_QP_SLACK,
+    S_QP_STATUS,
     S_SIGMA_MIN,
     S_TASK_SCALE,
     S_X,
     S_XD,
     SELF_D,
-    SELF_N,
     ST_GPREV,
-    ST_N,
     ST_Q,
     ST_TAUPREV,
     ST_V,
     V_E,
     V_EN,
     V_G,
-    V_N,
     V_QDD,
     V_TAU,
     FloatArray,
     _jit,
+    _views,
     _voidptr,
 )
 from robot.kernels.limits import acceleration_box, saturate_in_null_space, scale_for_torque
@@ -151,27 +152,6 @@ def primitive_segments(geo: FloatArray, ptrs: npt.NDArray[np.int64], seg: FloatA
             x = R[i, 0] * geo[k, G_AXIS] + R[i, 1] * geo[k, G_AXIS + 1] + R[i, 2] * geo[k, G_AXIS + 2]
             seg[k, i] = c - h * x
             seg[k, 3 + i] = c + h * x
-
-
-@_jit
-def _views(
-    prm: FloatArray, geo: FloatArray, pair_index: FloatArray, n_obs: int, state: FloatArray, out: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Named views of the flat state and output buffers (see :func:`state_layout`, :func:`output_layout`)."""
-    nv = int(prm[P_NV])
-    n_prim, n_self = geo.shape[0], pair_index.shape[0]
-    c = ST_N * nv
-    st = state[:c].reshape((ST_N, nv))
-    clock = state[c : c + C_N]
-    colliding = state[c + C_N : c + C_N + n_prim * n_obs + n_self]
-    a = V_N * nv
-    b = a + S_N
-    e = b + n_prim * n_obs * PAIR_N
-    vecs = out[:a].reshape((V_N, nv))
-    scal = out[a:b]
-    pairs = out[b:e].reshape((n_prim, n_obs, PAIR_N))
-    self_out = out[e : e + n_self * SELF_N].reshape((n_self, SELF_N))
-    return st, clock, colliding, vecs, scal, pairs, self_out
 
 
 @_jit
@@ -315,6 +295,8 @@ def record_row(
     rows[i, R_TASK_SCALE] = scal[S_TASK_SCALE]
     rows[i, R_NS_SCALE] = scal[S_NS_SCALE]
     rows[i, R_ORIENT_ERROR] = scal[S_ORIENT_ERROR]
+    rows[i, R_QP_STATUS] = scal[S_QP_STATUS]
+    rows[i, R_QP_SLACK] = scal[S_QP_SLACK]
     c = R_FIXED
     for j in range(nv):
         rows[i, c + j] = st[ST_V, j]
@@ -448,6 +430,8 @@ def plant_step(
     clock[C_MAX_EXCURSION] = max(clock[C_MAX_EXCURSION], excursion)
     clock[C_MAX_SPEED_RATIO] = max(clock[C_MAX_SPEED_RATIO], speed_ratio)
     clock[C_MAX_TORQUE_RATIO] = max(clock[C_MAX_TORQUE_RATIO], torque_ratio)
+    if prm[P_QP] > 0.0:
+        count_qp(prm, scal, clock)
     if scal[S_TASK_SCALE] < 1.0:
         clock[C_TASK_SCALED_STEPS] += 1.0
     if scal[S_NS_SCALE] < 1.0 or scal[S_N_SAT] > 0.0:

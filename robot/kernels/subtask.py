@@ -10,6 +10,7 @@ from robot.kernels.layout import (
     G_NJ,
     OBJ_ESCAPE,
     OBJ_MIN,
+    OBJ_NONE,
     OBJ_RECIPROCAL,
     OBJ_REFERENCED,
     P_OBJ,
@@ -46,6 +47,8 @@ def escape_speed(code: int, a: float, b: float, c: float, d: float) -> float:
         return a / (dc * dc)
     if code == OBJ_MIN:  # k: Eq. (1)
         return a
+    if code == OBJ_NONE:  # no obstacle term (the QP method handles the obstacles)
+        return 0.0
     return 2.0 * a * max(d, 0.0)  # squared distance: 2 k d
 
 

@@ -1,0 +1,365 @@
+"""The control-barrier QP's compiled halves: its matrices from the step's pairs, and the command
+from its solution.
+
+The method ``cbf-qp`` filters what Eq. (11)-(13) command with no obstacle term (``g = 0``, the
+null space only damps self-motion through K_N): ``qdd_11``. Each step solves, over
+``x = (qdd, sigma)``,
+
+    min  1/2 (qdd - qdd_11)^T M (qdd - qdd_11) + 1/2 eps sigma^2 + w sigma
+    s.t. u^T J_c qdd + sigma >= -u^T Jdot_c v + u^T a_o - k1 d_dot - k2 (d - d_safe)   (every pair in range)
+         lo <= qdd <= hi                          (position limits with braking, speed limits)
+         -tau_max - N <= M qdd <= tau_max - N      (torque limits, tau = M qdd + N)
+         sigma >= 0
+
+The barrier row is the second-order condition ``d_dd + k1 d_dot + k2 (d - d_safe) >= 0`` with
+``d_dot = u^T (J_c v - v_o)`` and ``d_dd ~ u^T (J_c qdd + Jdot_c v - a_o)``, where ``c`` is the
+closest point on the primitive's axis (a point fixed on the link at this instant) and ``u`` the
+unit direction from the obstacle (or the other primitive) to it. The curvature term of the
+distance (``|v_perp|^2 / r`` for a point and a sphere) is left out, as is usual for this
+constraint; for a point it is never negative, so leaving it out only makes the row stricter.
+With ``k1 = p1 + p2`` and ``k2 = p1 p2`` the row is the exponential barrier whose set
+``d_dot + p1 (d - d_safe) >= 0`` is kept invariant. A pair whose distance no joint's
+acceleration changes (the base column, turning about its own axis) gets no row: no command can
+move it away, and its row could only ever be met by slack. The
+slack ``sigma`` [m/s^2] enters every barrier row alike; its linear weight ``w`` is an exact penalty (zero slack whenever the
+barriers can be met), its tiny quadratic weight keeps the Hessian positive definite.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from robot.kernels.layout import (
+    C_QP_FAILED_STEPS,
+    C_QP_MAX_SLACK,
+    C_QP_MAX_VIOLATION,
+    C_QP_MIN_CLEARANCE,
+    C_QP_SLACK_STEPS,
+    G_NJ,
+    G_RADIUS,
+    P_A_MAX,
+    P_CBF_D_SAFE,
+    P_CBF_INFLUENCE,
+    P_CBF_K1,
+    P_CBF_K2,
+    P_CBF_SLACK_WEIGHT,
+    P_DT,
+    P_LIMIT_MARGIN,
+    P_NV,
+    P_SELF_INFLUENCE,
+    P_TORQUE_SAT,
+    PAIR_D,
+    PAIR_P,
+    PAIR_U,
+    PT_DJ,
+    PT_J,
+    PT_M,
+    PT_N,
+    QP_FAILED,
+    QP_SLACKED,
+    QP_SOLVED,
+    S_QP_ITER,
+    S_QP_MIN_D,
+    S_QP_ROWS,
+    S_QP_SHORTFALL,
+    S_QP_SLACK,
+    S_QP_STATUS,
+    SELF_D,
+    SELF_D_SAFE_FRACTION,
+    SELF_PA,
+    SELF_PB,
+    SELF_U,
+    V_QDD,
+    V_TAU,
+    FloatArray,
+    _jit,
+    _views,
+    _voidptr,
+)
+from robot.kernels.limits import acceleration_box
+
+SLACK_EPS = 1.0
+"""Quadratic weight of the slack [N·m·s^4/m^2]: only to keep the Hessian positive definite."""
+ROW_EPS = 1e-9
+"""Norm of a barrier row's joint part [m/rad] below which no joint moves the pair: no row."""
+SLACK_TOL = 1e-7
+"""Slack [m/s^2] above which a step counts as relaxed."""
+
+
+def rows_of(n_prim: int, n_obs: int, n_self: int, nv: int) -> tuple[int, int]:
+    """``(variables, inequality rows)`` of the QP: qdd and the slack; every pair's barrier, the
+    joint box, the torque rows and the slack's sign."""
+    return nv + 1, n_prim * n_obs + n_self + 2 * nv + 1
+
+
+@_jit
+def point_motion(
+    J6: FloatArray, dJ6: FloatArray, nj: int, c: FloatArray, v: FloatArray, Jc: FloatArray, vel: FloatArray,
+    acc: FloatArray,
+) -> None:  # fmt: skip
+    """Linear Jacobian, velocity and velocity-product acceleration of a point fixed on a link.
+
+    ``J6``/``dJ6`` are Pinocchio's world-frame joint twists and their time variation (linear
+    rows first); the link is carried by the first ``nj`` joints.
+
+    Args:
+        c: The point, world frame ``(3,)`` [m].
+        Jc: Output ``(3, nv)``: ``J_c[:, j] = v_j + w_j x c`` (zero past ``nj``).
+        vel: Output ``(3,)`` ``J_c v`` [m/s].
+        acc: Output ``(3,)`` ``Jdot_c v`` [m/s^2]: ``sum_j (dv_j + dw_j x c) v_j + omega x vel``.
+    """
+    nv = Jc.shape[1]
+    w0 = w1 = w2 = 0.0
+    for r in range(3):
+        vel[r] = 0.0
+        acc[r] = 0.0
+    for j in range(nv):
+        if j >= nj:
+            Jc[0, j] = Jc[1, j] = Jc[2, j] = 0.0
+            continue
+        a0, a1, a2 = J6[3, j], J6[4, j], J6[5, j]
+        Jc[0, j] = J6[0, j] + a1 * c[2] - a2 * c[1]
+        Jc[1, j] = J6[1, j] + a2 * c[0] - a0 * c[2]
+        Jc[2, j] = J6[2, j] + a0 * c[1] - a1 * c[0]
+        b0, b1, b2 = dJ6[3, j], dJ6[4, j], dJ6[5, j]
+        acc[0] += (dJ6[0, j] + b1 * c[2] - b2 * c[1]) * v[j]
+        acc[1] += (dJ6[1, j] + b2 * c[0] - b0 * c[2]) * v[j]
+        acc[2] += (dJ6[2, j] + b0 * c[1] - b1 * c[0]) * v[j]
+        w0 += a0 * v[j]
+        w1 += a1 * v[j]
+        w2 += a2 * v[j]
+        for r in range(3):
+            vel[r] += Jc[r, j] * v[j]
+    acc[0] += w1 * vel[2] - w2 * vel[1]
+    acc[1] += w2 * vel[0] - w0 * vel[2]
+    acc[2] += w0 * vel[1] - w1 * vel[0]
+
+
+@_jit
+def _barrier_row(
+    C: FloatArray, lo: FloatArray, up: FloatArray, row: int, u: FloatArray, Jrel: FloatArray, vrel: FloatArray,
+    arel: FloatArray, d: float, d_safe: float, k1: float, k2: float,
+) -> bool:  # fmt: skip
+    """Row ``u^T Jrel qdd + sigma >= -u^T arel - k1 u^T vrel - k2 (d - d_safe)``; a free row
+    (returns False) when no joint's acceleration changes ``d`` (``|u^T Jrel| < ROW_EPS``)."""
+    nv = Jrel.shape[1]
+    norm = 0.0
+    for j in range(nv):
+        C[row, j] = u[0] * Jrel[0, j] + u[1] * Jrel[1, j] + u[2] * Jrel[2, j]
+        norm += C[row, j] * C[row, j]
+    if math.sqrt(norm) < ROW_EPS:
+        _free_row(C, lo, up, row)
+        return False
+    C[row, nv] = 1.0
+    d_dot = u[0] * vrel[0] + u[1] * vrel[1] + u[2] * vrel[2]
+    lo[row] = -(u[0] * arel[0] + u[1] * arel[1] + u[2] * arel[2]) - k1 * d_dot - k2 * (d - d_safe)
+    up[row] = np.inf
+    return True
+
+
+@_jit
+def _free_row(C: FloatArray, lo: FloatArray, up: FloatArray, row: int) -> None:
+    for j in range(C.shape[1]):
+        C[row, j] = 0.0
+    lo[row] = -np.inf
+    up[row] = np.inf
+
+
+@_jit
+def qp_assemble(
+    ptrs: npt.NDArray[np.int64],
+    prm: FloatArray,
+    geo: FloatArray,
+    pair_index: FloatArray,
+    motion: FloatArray,
+    limits: FloatArray,
+    state: FloatArray,
+    out: FloatArray,
+    H: FloatArray,
+    gq: FloatArray,
+    C: FloatArray,
+    lo: FloatArray,
+    up: FloatArray,
+) -> int:
+    """The QP's matrices after :func:`robot.kernels.step.control_step` wrote ``qdd_11`` and the pairs.
+
+    Args:
+        motion: Obstacle velocities and accelerations ``(n_obs, 6)`` [m/s, m/s^2].
+        H, gq: Cost ``(nv + 1, nv + 1)``, ``(nv + 1,)``.
+        C, lo, up: Inequality rows ``(n_in, nv + 1)`` in :func:`rows_of` order, and their bounds.
+
+    Returns:
+        The number of barrier rows in range (the others are free rows with infinite bounds).
+    """
+    nv = int(prm[P_NV])
+    n_obs = motion.shape[0]
+    st, _, _, vecs, scal, pairs, self_out = _views(prm, geo, pair_index, n_obs, state, out)
+    J6 = numba.farray(_voidptr(ptrs[PT_J]), (6, nv), np.float64)
+    dJ6 = numba.farray(_voidptr(ptrs[PT_DJ]), (6, nv), np.float64)
+    M = numba.farray(_voidptr(ptrs[PT_M]), (nv, nv), np.float64)
+    N = numba.carray(_voidptr(ptrs[PT_N]), (nv,), np.float64)
+    v = st[1]
+    qdd11 = vecs[V_QDD]
+    w = prm[P_CBF_SLACK_WEIGHT]
+    for i in range(nv):
+        for j in range(nv):
+            H[i, j] = M[min(i, j), max(i, j)]  # crba fills the upper triangle
+        H[i, nv] = H[nv, i] = 0.0
+    H[nv, nv] = SLACK_EPS
+    for i in range(nv):
+        acc = 0.0
+        for j in range(nv):
+            acc += H[i, j] * qdd11[j]
+        gq[i] = -acc
+    gq[nv] = w
+    k1, k2 = prm[P_CBF_K1], prm[P_CBF_K2]
+    d_safe, reach = prm[P_CBF_D_SAFE], prm[P_CBF_INFLUENCE]
+    self_reach = prm[P_SELF_INFLUENCE]
+    Ja, Jb = np.empty((3, nv)), np.empty((3, nv))
+    va, vb, aa, ab = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    c, u = np.empty(3), np.empty(3)
+    row = 0
+    active = 0
+    min_d, shortfall = np.inf, -np.inf
+    for k in range(geo.shape[0]):
+        nj = min(int(geo[k, G_NJ]), nv)
+        rk = geo[k, G_RADIUS]
+        for j in range(n_obs):
+            d = pairs[k, j, PAIR_D]
+            if d >= reach or nj == 0:  # out of range, or a primitive no joint carries
+                _free_row(C, lo, up, row)
+            else:
+                for r in range(3):
+                    u[r] = pairs[k, j, PAIR_U + r]
+                    c[r] = pairs[k, j, PAIR_P + r] + rk * u[r]  # the axis point the surface point faces
+                point_motion(J6, dJ6, nj, c, v, Ja, va, aa)
+                for r in range(3):
+                    va[r] -= motion[j, r]
+                    aa[r] -= motion[j, 3 + r]
+                if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, d_safe, k1, k2):
+                    active += 1
+                    min_d = min(min_d, d)
+                    shortfall = max(shortfall, d_safe - d)
+            row += 1
+    for s in range(pair_index.shape[0]):
+        d = self_out[s, SELF_D]
+        if d >= self_reach:
+            _free_row(C, lo, up, row)
+        else:
+            ka, kb = int(pair_index[s, 0]), int(pair_index[s, 1])
+            for r in range(3):
+                u[r] = self_out[s, SELF_U + r]
+            for r in range(3):
+                c[r] = self_out[s, SELF_PA + r] + geo[ka, G_RADIUS] * u[r]
+            point_motion(J6, dJ6, min(int(geo[ka, G_NJ]), nv), c, v, Ja, va, aa)
+            for r in range(3):
+                c[r] = self_out[s, SELF_PB + r] - geo[kb, G_RADIUS] * u[r]
+            point_motion(J6, dJ6, min(int(geo[kb, G_NJ]), nv), c, v, Jb, vb, ab)
+            for r in range(3):
+                va[r] -= vb[r]
+                aa[r] -= ab[r]
+                for j in range(nv):
+                    Ja[r, j] -= Jb[r, j]
+            self_safe = SELF_D_SAFE_FRACTION * self_reach
+            if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, self_safe, k1, k2):
+                active += 1
+                shortfall = max(shortfall, self_safe - d)
+        row += 1
+    # joint box: position limits with braking and speed limits (robot.kernels.limits)
+    box_lo, box_hi = np.empty(nv), np.empty(nv)
+    acceleration_box(st[0], v, limits, prm[P_LIMIT_MARGIN], prm[P_A_MAX], prm[P_DT], box_lo, box_hi)
+    for i in range(nv):
+        for j in range(nv + 1):
+            C[row, j] = 0.0
+        C[row, i] = 1.0
+        lo[row], up[row] = box_lo[i], box_hi[i]
+        row += 1
+    # torques: tau = M qdd + N within the effort limits
+    for i in range(nv):
+        for j in range(nv):
+            C[row, j] = H[i, j]
+        C[row, nv] = 0.0
+        lo[row] = -limits[2, i] - N[i]
+        up[row] = limits[2, i] - N[i]
+        row += 1
+    for j in range(nv):
+        C[row, j] = 0.0
+    C[row, nv] = 1.0
+    lo[row], up[row] = 0.0, np.inf
+    scal[S_QP_ROWS] = active
+    scal[S_QP_MIN_D] = min_d
+    scal[S_QP_SHORTFALL] = shortfall
+    return active
+
+
+@_jit
+def qp_apply(
+    ptrs: npt.NDArray[np.int64],
+    prm: FloatArray,
+    geo: FloatArray,
+    pair_index: FloatArray,
+    n_obs: int,
+    limits: FloatArray,
+    state: FloatArray,
+    out: FloatArray,
+    x: FloatArray,
+    solved: bool,
+    iterations: int,
+) -> None:
+    """The command from the QP's solution ``x = (qdd, sigma)``: ``tau = M qdd + N``.
+
+    When the solver failed, the command is ``qdd_11`` clipped into the joint box instead and the
+    step is marked ``QP_FAILED``.
+    """
+    nv = int(prm[P_NV])
+    st, _, _, vecs, scal, _, _ = _views(prm, geo, pair_index, n_obs, state, out)
+    M = numba.farray(_voidptr(ptrs[PT_M]), (nv, nv), np.float64)
+    N = numba.carray(_voidptr(ptrs[PT_N]), (nv,), np.float64)
+    qdd, tau = vecs[V_QDD], vecs[V_TAU]
+    ok = solved
+    for j in range(nv + 1):
+        ok = ok and math.isfinite(x[j])
+    if ok:
+        for j in range(nv):
+            qdd[j] = x[j]
+        sigma = max(x[nv], 0.0)
+        scal[S_QP_SLACK] = sigma
+        scal[S_QP_STATUS] = QP_SLACKED if sigma > SLACK_TOL else QP_SOLVED
+    else:
+        box_lo, box_hi = np.empty(nv), np.empty(nv)
+        acceleration_box(st[0], st[1], limits, prm[P_LIMIT_MARGIN], prm[P_A_MAX], prm[P_DT], box_lo, box_hi)
+        for j in range(nv):
+            qdd[j] = min(max(qdd[j], box_lo[j]), box_hi[j])
+        scal[S_QP_SLACK] = np.nan
+        scal[S_QP_STATUS] = QP_FAILED
+    scal[S_QP_ITER] = iterations
+    for i in range(nv):
+        acc = N[i]
+        for j in range(nv):
+            acc += M[min(i, j), max(i, j)] * qdd[j]
+        tau[i] = acc
+        if prm[P_TORQUE_SAT] > 0.0:
+            tau[i] = min(max(tau[i], -limits[2, i]), limits[2, i])
+
+
+@_jit
+def count_qp(prm: FloatArray, scal: FloatArray, clock: FloatArray) -> None:
+    """The QP's run counters: relaxed and failed steps, the largest slack, and on steps solved
+    without slack the smallest distance of a pair in range and the largest shortfall below its
+    safe distance (pairs no joint can move are not the QP's to keep, see :func:`qp_assemble`)."""
+    status = int(scal[S_QP_STATUS])
+    if status == QP_SLACKED:
+        clock[C_QP_SLACK_STEPS] += 1.0
+        clock[C_QP_MAX_SLACK] = max(clock[C_QP_MAX_SLACK], scal[S_QP_SLACK])
+    elif status == QP_FAILED:
+        clock[C_QP_FAILED_STEPS] += 1.0
+    elif status == QP_SOLVED:
+        clock[C_QP_MIN_CLEARANCE] = min(clock[C_QP_MIN_CLEARANCE], scal[S_QP_MIN_D])
+        clock[C_QP_MAX_VIOLATION] = max(clock[C_QP_MAX_VIOLATION], scal[S_QP_SHORTFALL])
+
+
+__all__ = ["SLACK_EPS", "SLACK_TOL", "count_qp", "point_motion", "qp_apply", "qp_assemble", "rows_of"]

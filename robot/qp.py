@@ -1,0 +1,96 @@
+"""The control-barrier QP of the ``cbf-qp`` method, solved each step with proxsuite.
+
+:func:`robot.kernels.qp_assemble` writes the QP's matrices from the step's pairs (the compiled
+half); :class:`BarrierFilter` hands them to proxsuite's dense solver, warm-started from the last
+step, and :func:`robot.kernels.qp_apply` turns the solution into the command. The QP itself
+is written out in :mod:`robot.kernels.barrier`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import numpy.typing as npt
+import proxsuite
+
+from robot import kernels as K
+
+FloatArray = npt.NDArray[np.float64]
+
+EPS_ABS = 1e-9
+"""Absolute tolerance of the solver on the primal and dual residuals."""
+MAX_ITER = 300
+"""Iterations after which a solve stops: a warm-started one is then redone from scratch, a cold
+one counts as failed (the command falls back, see :func:`robot.kernels.qp_apply`)."""
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+
+
+class BarrierFilter:
+    """One simulation's QP: its buffers and its proxsuite solver.
+
+    Args:
+        nv: Joints.
+        n_prim, n_obs, n_self: Primitives, obstacles and self pairs (fix the QP's rows).
+
+    Attributes:
+        H, g, C, l, u: The last QP: ``min 1/2 x^T H x + g^T x`` s.t. ``l <= C x <= u``, ``x = (qdd, sigma)``.
+        solve_s: Wall time of the last ``update`` + ``solve`` [s] (the QP's share of a step).
+        cold_solves: Solves started from scratch (the first, and warm starts that got stuck).
+    """
+
+    def __init__(self, nv: int, n_prim: int, n_obs: int, n_self: int) -> None:
+        n, n_in = K.rows_of(n_prim, n_obs, n_self, nv)
+        self.H = np.zeros((n, n), order="F")
+        self.g = np.zeros(n)
+        self.C = np.zeros((n_in, n), order="F")
+        self.l = np.zeros(n_in)
+        self.u = np.zeros(n_in)
+        self.solve_s = 0.0
+        self.cold_solves = 0
+        self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in)
+        settings = self._qp.settings
+        settings.eps_abs = EPS_ABS
+        settings.eps_rel = 0.0
+        settings.max_iter = MAX_ITER
+        settings.verbose = False
+        settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._started = False
+
+    @property
+    def results(self) -> proxsuite.proxqp.Results:
+        """The solver's last results: ``x``, the inequality multipliers ``z``, ``info``."""
+        return self._qp.results
+
+    def step(
+        self,
+        ptrs: npt.NDArray[np.int64],
+        prm: FloatArray,
+        geo: FloatArray,
+        pair_index: FloatArray,
+        motion: FloatArray,
+        limits: FloatArray,
+        state: FloatArray,
+        out: FloatArray,
+    ) -> None:
+        """Assemble, solve and apply one step's QP (after :func:`robot.kernels.control_step`)."""
+        K.qp_assemble(ptrs, prm, geo, pair_index, motion, limits, state, out, self.H, self.g, self.C, self.l, self.u)
+        t0 = time.perf_counter()
+        qp = self._qp
+        if self._started:
+            qp.update(H=self.H, g=self.g, C=self.C, l=self.l, u=self.u)
+            qp.solve()
+        if not self._started or qp.results.info.status != _SOLVED:
+            # the first step, or a warm start that got stuck (the active set jumped): solve afresh
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+            qp.init(self.H, self.g, None, None, self.C, self.l, self.u)
+            qp.solve()
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._started = True
+            self.cold_solves += 1
+        self.solve_s = time.perf_counter() - t0
+        info = qp.results.info
+        n_obs = motion.shape[0]
+        K.qp_apply(
+            ptrs, prm, geo, pair_index, n_obs, limits, state, out, qp.results.x, info.status == _SOLVED, int(info.iter)
+        )
