@@ -42,7 +42,7 @@ from robot.controller import ControllerParams
 from robot.distances import CoalDistances, distances_at
 from robot.errors import InvalidParameter, SimulationDiverged
 from robot.matching import equal_escape_speed_gain
-from robot.objectives import METHODS, EscapeVelocity, Objective, ReciprocalDistance, make_objective
+from robot.objectives import METHODS, BarrierQp, EscapeVelocity, Objective, ReciprocalDistance, make_objective
 from robot.sim import Obstacles, SimParams, Simulation
 from robot.trajectory import Line
 
@@ -107,6 +107,8 @@ def bench_objective(name: str, n_obstacles: int) -> Objective:
     ev = EscapeVelocity(v_m=20.0 * f, length_scale=ESCAPE_LENGTH_SCALE)
     if name == EscapeVelocity.name:
         return ev
+    if name == BarrierQp.name:  # the QP's parameters from the table
+        return BarrierQp()
     if name not in METHODS:
         raise InvalidParameter(f"objective must be one of {sorted(METHODS)}, got {name!r}")
     return make_objective(name, gain=equal_escape_speed_gain(name, ev, MATCH_DISTANCE))
@@ -230,6 +232,8 @@ def time_case(
     names = case.objective.split("+")
     sims = [_line_sim(robot, bench_objective(n, case.obstacles), obstacles, limits) for n in names]
     resets = 0
+    qp_ns: list[float] = []
+    filters = [sim.qp for sim in sims if sim.qp is not None]
 
     def step_all() -> None:
         nonlocal resets
@@ -239,8 +243,14 @@ def time_case(
             except SimulationDiverged:
                 sim.reset()
                 resets += 1
+        if filters:
+            qp_ns.append(sum(f.solve_s for f in filters) * 1e9)
 
     figures = _timed(sims, step_all, obstacles, steps, warmup)
+    if filters:  # the solver's share: proxsuite's update + solve, timed inside the step
+        qp_med = float(np.median(qp_ns[-steps:])) / 1000.0
+        figures["qp_solve_us_median"] = round(qp_med, 2)
+        figures["qp_share"] = round(qp_med / figures["step_us_median"], 3)
     return {
         "obstacles": case.obstacles,
         "objective": case.objective,

@@ -19,7 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--obstacles", type=int, nargs="+", default=list(DEFAULT_OBSTACLES), help="obstacle counts (default 1 10 100)"
     )
     parser.add_argument(
-        "--objectives", nargs="+", choices=sorted(METHODS), default=list(METHODS), help="objectives (default all)"
+        "--objectives",
+        "--method",
+        nargs="+",
+        choices=sorted(METHODS),
+        default=list(METHODS),
+        help="methods (default all, cbf-qp included)",
     )
     parser.add_argument("--arms", type=int, nargs="+", choices=(1, 2), default=[1, 2], help="1 and/or 2 (compare mode)")
     parser.add_argument("--seed", type=int, default=0, help="obstacle placement seed")

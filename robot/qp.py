@@ -20,6 +20,8 @@ FloatArray = npt.NDArray[np.float64]
 
 EPS_ABS = 1e-9
 """Absolute tolerance of the solver on the primal and dual residuals."""
+EPS_GAP = 1e-9
+"""Absolute tolerance on the duality gap (complementary slackness)."""
 MAX_ITER = 300
 """Iterations after which a solve stops: a warm-started one is then redone from scratch, a cold
 one counts as failed (the command falls back, see :func:`robot.kernels.qp_apply`)."""
@@ -54,6 +56,9 @@ class BarrierFilter:
         settings.eps_rel = 0.0
         settings.max_iter = MAX_ITER
         settings.verbose = False
+        settings.check_duality_gap = True  # complementarity too, not only the primal and dual residuals
+        settings.eps_duality_gap_abs = EPS_GAP
+        settings.eps_duality_gap_rel = 0.0
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._started = False
 

@@ -340,6 +340,11 @@ class Simulation:
             self._new_filter(n)
         self.obstacles = obstacles
 
+    @property
+    def qp(self) -> BarrierFilter | None:
+        """The barrier QP of the ``cbf-qp`` method (its last matrices, results, solve time), else None."""
+        return self._filter
+
     # ----------------------------------------------------------------- step
     def distances(self) -> PairDistances:
         """Per-link distances to every obstacle at the current kinematics (after a step or FK)."""

@@ -153,7 +153,7 @@ def test_the_qp_solution_satisfies_its_kkt_conditions(robot: robot_model.RobotMo
     for _ in range(800):
         sim.set_obstacles(obstacles_at(motions, [0.03, 0.03], sim.t))
         sim.step()
-        f = sim._filter
+        f = sim.qp
         assert f is not None
         res = f.results
         x, z = np.array(res.x), np.array(res.z)
@@ -161,9 +161,12 @@ def test_the_qp_solution_satisfies_its_kkt_conditions(robot: robot_model.RobotMo
         tol = 1e-7
         assert np.abs(f.H @ x + f.g + f.C.T @ z).max() <= tol * max(1.0, np.abs(f.g).max())
         assert (Cx >= f.l - tol).all() and (Cx <= f.u + tol).all()
-        lower, upper = z < -tol, z > tol
-        assert np.abs((Cx - f.l)[lower]).max(initial=0.0) <= 1e-6
-        assert np.abs((f.u - Cx)[upper]).max(initial=0.0) <= 1e-6
+        lower, upper = z < -tol, z > tol  # proxsuite's sign: z < 0 on an active lower bound
+        assert not (lower & upper).any()
+        # complementary slackness: a multiplier only where its bound holds with equality (the gap
+        # within the primal tolerance where the multiplier is large, the product small elsewhere)
+        for side, gap in ((lower, Cx - f.l), (upper, f.u - Cx)):
+            assert (np.abs(gap[side]) <= 1e-7 * np.maximum(1.0, 1.0 / np.abs(z[side]))).all()
         n_bar = f.C.shape[0] - 2 * robot.nv - 1
         active_steps += bool(lower[:n_bar].any())
     assert active_steps > 50

@@ -20,9 +20,13 @@ constraint; for a point it is never negative, so leaving it out only makes the r
 With ``k1 = p1 + p2`` and ``k2 = p1 p2`` the row is the exponential barrier whose set
 ``d_dot + p1 (d - d_safe) >= 0`` is kept invariant. A pair whose distance no joint's
 acceleration changes (the base column, turning about its own axis) gets no row: no command can
-move it away, and its row could only ever be met by slack. The
-slack ``sigma`` [m/s^2] enters every barrier row alike; its linear weight ``w`` is an exact penalty (zero slack whenever the
-barriers can be met), its tiny quadratic weight keeps the Hessian positive definite.
+move it away, and its row could only ever be met by slack.
+
+The slack ``sigma`` [m/s^2] enters every barrier row alike; its linear weight ``w`` is an exact
+penalty (zero slack whenever the barriers can be met), its small quadratic weight keeps the
+Hessian positive definite. The solver's variable is ``s = w sigma``: the multiplier of ``s >= 0``
+is then 1 instead of ``w``, so the dual residual can reach the solver's tolerance in floating
+point (with ``w`` = 1e6 it could not: the residual's rounding alone is about 1e-10).
 """
 
 from __future__ import annotations
@@ -142,9 +146,9 @@ def point_motion(
 @_jit
 def _barrier_row(
     C: FloatArray, lo: FloatArray, up: FloatArray, row: int, u: FloatArray, Jrel: FloatArray, vrel: FloatArray,
-    arel: FloatArray, d: float, d_safe: float, k1: float, k2: float,
+    arel: FloatArray, d: float, d_safe: float, k1: float, k2: float, w: float,
 ) -> bool:  # fmt: skip
-    """Row ``u^T Jrel qdd + sigma >= -u^T arel - k1 u^T vrel - k2 (d - d_safe)``; a free row
+    """Row ``u^T Jrel qdd + s / w >= -u^T arel - k1 u^T vrel - k2 (d - d_safe)``; a free row
     (returns False) when no joint's acceleration changes ``d`` (``|u^T Jrel| < ROW_EPS``)."""
     nv = Jrel.shape[1]
     norm = 0.0
@@ -154,7 +158,7 @@ def _barrier_row(
     if math.sqrt(norm) < ROW_EPS:
         _free_row(C, lo, up, row)
         return False
-    C[row, nv] = 1.0
+    C[row, nv] = 1.0 / w
     d_dot = u[0] * vrel[0] + u[1] * vrel[1] + u[2] * vrel[2]
     lo[row] = -(u[0] * arel[0] + u[1] * arel[1] + u[2] * arel[2]) - k1 * d_dot - k2 * (d - d_safe)
     up[row] = np.inf
@@ -209,13 +213,13 @@ def qp_assemble(
         for j in range(nv):
             H[i, j] = M[min(i, j), max(i, j)]  # crba fills the upper triangle
         H[i, nv] = H[nv, i] = 0.0
-    H[nv, nv] = SLACK_EPS
+    H[nv, nv] = SLACK_EPS / (w * w)  # the variable is s = w sigma (see the module docstring)
     for i in range(nv):
         acc = 0.0
         for j in range(nv):
             acc += H[i, j] * qdd11[j]
         gq[i] = -acc
-    gq[nv] = w
+    gq[nv] = 1.0
     k1, k2 = prm[P_CBF_K1], prm[P_CBF_K2]
     d_safe, reach = prm[P_CBF_D_SAFE], prm[P_CBF_INFLUENCE]
     self_reach = prm[P_SELF_INFLUENCE]
@@ -240,7 +244,7 @@ def qp_assemble(
                 for r in range(3):
                     va[r] -= motion[j, r]
                     aa[r] -= motion[j, 3 + r]
-                if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, d_safe, k1, k2):
+                if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, d_safe, k1, k2, w):
                     active += 1
                     min_d = min(min_d, d)
                     shortfall = max(shortfall, d_safe - d)
@@ -265,7 +269,7 @@ def qp_assemble(
                 for j in range(nv):
                     Ja[r, j] -= Jb[r, j]
             self_safe = SELF_D_SAFE_FRACTION * self_reach
-            if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, self_safe, k1, k2):
+            if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, self_safe, k1, k2, w):
                 active += 1
                 shortfall = max(shortfall, self_safe - d)
         row += 1
@@ -326,7 +330,7 @@ def qp_apply(
     if ok:
         for j in range(nv):
             qdd[j] = x[j]
-        sigma = max(x[nv], 0.0)
+        sigma = max(x[nv], 0.0) / prm[P_CBF_SLACK_WEIGHT]
         scal[S_QP_SLACK] = sigma
         scal[S_QP_STATUS] = QP_SLACKED if sigma > SLACK_TOL else QP_SOLVED
     else:
