@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench results soak clean
+.PHONY: run test lint bench results soak clean docker-smoke
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)  ## lint, type check and the whole test suite
 
 bench: $(STAMP)
 	$(BIN)/lwa4-avoid bench --json out/bench.json
+
+docker-smoke:  ## build the image and run the headless CI check in it (exit 2 without a Docker engine)
+	scripts/docker-smoke.sh
 
 results: $(STAMP)
 	$(BIN)/lwa4-avoid run all --out docs/results
