@@ -1,4 +1,4 @@
-"""Command line: ``lwa4-avoid {serve,run,bench,soak,compile}``.
+"""Command line: ``lwa4-avoid {serve,run,bench,soak,compile,gallery}``.
 
 Each subcommand names the module of its argument definitions (``add_arguments(parser)``) and
 the module of its ``main(args) -> int``; this file only wires them, and imports a subcommand's
@@ -43,6 +43,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         "app.soak", "long run under a seeded random walk of obstacles: NaN, memory, buffer and error checks"
     ),
     "compile": Subcommand("app.compile", "compile the step's kernels ahead of time into the user cache folder"),
+    "gallery": Subcommand("app.gallery", "record the paper's scenes for playback: a static site (static/ or --out)"),
     "study": Subcommand(
         "app.study", "Monte-Carlo study over seeded scenes on Dask: success rates, paired tests", "app.study.args"
     ),
