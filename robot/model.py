@@ -341,13 +341,23 @@ def drawn_urdf(
     """Write the drawn arm's URDF: the locked joints fixed at their values, meshes by absolute path.
 
     The page draws the arm from this file, so its movable joints are exactly the model's;
-    ``mesh_file`` resolves a URDF mesh filename to a file (None: left as it is).
+    ``mesh_file`` resolves a URDF mesh filename to a file (None: left as it is). A textured
+    visual mesh (COLLADA's materials) is split into one STL per coloured part, written beside
+    ``out``, each its own ``<visual>`` with its material's colour: what the page draws.
     """
     root = ET.fromstring(ET.tostring(root))
-    for mesh in root.iter("mesh"):
-        path = mesh_file(mesh.attrib.get("filename", ""))
-        if path is not None:
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            path = None if mesh is None else mesh_file(mesh.attrib.get("filename", ""))
+            if mesh is None or path is None:
+                continue
             mesh.attrib["filename"] = str(path)
+            if path.suffix.lower() == ".dae":
+                k = list(link).index(visual)
+                link.remove(visual)
+                for i, part in enumerate(_coloured_parts(visual, path, out.parent / f"{out.stem}-{path.stem}")):
+                    link.insert(k + i, part)
     for joint in root.findall("joint"):
         name = joint.attrib.get("name", "")
         if name in locked and joint.attrib.get("type") != "fixed":
@@ -365,6 +375,32 @@ def drawn_urdf(
     ET.ElementTree(root).write(tmp)
     tmp.replace(out)
     return out
+
+
+def _coloured_parts(visual: ET.Element, path: Path, stem: Path) -> list[ET.Element]:
+    """``visual`` (a COLLADA mesh) as one ``<visual>`` per part: an STL ``{stem}-{i}.stl`` and its colour."""
+    import trimesh
+
+    scene = trimesh.load(str(path), force="scene")
+    parts = []
+    for i, node in enumerate(scene.graph.nodes_geometry):
+        T, name = scene.graph.get(node)
+        geom = scene.geometry[name].copy()
+        geom.apply_transform(T)
+        vis = geom.visual
+        material = getattr(vis, "material", None)
+        rgba = np.asarray(material.main_color if material is not None else vis.face_colors[0], dtype=float) / 255.0
+        stl = stem.parent / f"{stem.name}-{i}.stl"
+        stl.parent.mkdir(parents=True, exist_ok=True)
+        geom.export(str(stl))
+        part = ET.fromstring(ET.tostring(visual))
+        part.find("geometry/mesh").attrib["filename"] = str(stl)  # type: ignore[union-attr]
+        for m in part.findall("material"):
+            part.remove(m)
+        mat = ET.SubElement(part, "material", name=f"{stem.name}-{i}")
+        ET.SubElement(mat, "color", rgba=" ".join(f"{c:.4f}" for c in rgba))
+        parts.append(part)
+    return parts
 
 
 CYLINDER_SIDES = 24

@@ -6,6 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
+from app.core import robot_arg
 from app.experiments.specs import CLEARANCE_MM, EXPERIMENTS, LINE_PEAK_SPEED, READINGS, V_REF_GRID
 from robot.objectives import METHODS
 from robot.params import param
@@ -27,7 +28,14 @@ def _str_list(text: str) -> tuple[str, ...]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``lwa4-avoid run``; every default is the paper's value."""
-    parser.add_argument("experiment", choices=(*EXPERIMENTS, "all"), help="which experiment to run")
+    parser.add_argument(
+        "experiment",
+        choices=(*EXPERIMENTS, "all", "arms", "scene"),
+        help="which experiment to run (arms: the 6.2 benchmark and the feeding scene on --robot; "
+        "scene PATH: a scene file)",
+    )
+    parser.add_argument("path", nargs="?", type=Path, default=None, help="scene: the scene file (JSON)")
+    robot_arg.add_argument(parser)
     parser.add_argument("--out", type=Path, default=None, help="output folder (default out/<experiment>)")
     parser.add_argument(
         "--duration",

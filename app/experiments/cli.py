@@ -224,6 +224,15 @@ def run_all(opts: Options, out: Path) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """``lwa4-avoid run``."""
+    if args.experiment in ("arms", "scene"):
+        from app.experiments import arms
+
+        return arms.main(args)
+    if str(getattr(args, "robot", "lwa4")) != "lwa4":
+        raise InvalidParameter(
+            f"--robot {args.robot}: the paper's experiments are placed in the LWA4's coordinates; "
+            "`run arms --robot NAME` runs the 6.2 benchmark and the feeding scene relative to the arm's own start"
+        )
     opts = options_of(args)
     if args.experiment == "all":
         run_all(opts, args.out or Path("out"))
