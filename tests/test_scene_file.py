@@ -156,3 +156,59 @@ def test_a_scene_that_could_not_be_read_back_is_not_written(tmp_path: Path) -> N
     with pytest.raises(SceneFileError, match=r"obstacles\[0\].centre must be 3 finite numbers"):
         sf.save(bad, tmp_path / "bad.json")
     assert not (tmp_path / "bad.json").exists()
+
+
+# ---------------------------------------------------------------------------- the page's save and load
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    from app.core.settings import ServeOptions, Settings
+    from app.server import App
+
+    exports = tmp_path_factory.mktemp("exports")
+    a = App(ServeOptions(port=0, scene="paper-6.2", export_dir=str(exports), settings=Settings(task="loop")))
+    yield a, exports
+    assert a.close(timeout=1.0)
+
+
+def test_a_scene_saved_from_the_page_loads_back_to_the_same_scene(page) -> None:  # type: ignore[no-untyped-def]
+    from app.scene_file_gui import SceneFileControls
+
+    app, exports = page
+    s = app.session
+    controls = SceneFileControls(app.server.gui, s, exports)
+    uid = s.add_obstacle()
+    assert uid is not None
+    s.edit_obstacle(uid, (0.3, 0.25, 0.55), 0.07)
+    s.change(v_m=3.5, kp=150.0, task_speed=0.08)
+    before = [(ob.centre, ob.radius) for _, ob in s.obstacle_items()]
+    settings = s.settings
+    controls.name.value = "../../etc/My Scene!"  # a path in the name is dropped: the export folder only
+    path = controls.save()
+    assert path == exports.resolve() / "My_Scene.json" and path.is_file()
+    assert "My_Scene.json" in controls.files.options
+    saved = sf.load(path)
+    assert [(o.a, o.radius) for o in saved.obstacles] == before
+    # change the page, then load the file back: the obstacles and settings are the saved ones
+    s.edit_obstacle(uid, (-0.3, 0.0, 0.3), 0.01)
+    s.change(v_m=9.0, kp=300.0, task_speed=0.2)
+    assert controls.load("My_Scene.json")
+    assert [(ob.centre, ob.radius) for _, ob in s.obstacle_items()] == before
+    after = s.settings
+    for name in ("v_m", "length_scale", "kp", "kv", "kn", "damping", "task_speed", "method", "limit_avoidance", "task"):
+        assert getattr(after, name) == getattr(settings, name), name
+    assert sf.loads(sf.dumps(saved)) == saved
+
+
+def test_a_bad_or_unlisted_file_changes_nothing_on_the_page(page) -> None:  # type: ignore[no-untyped-def]
+    from app.scene_file_gui import SceneFileControls
+
+    app, exports = page
+    s = app.session
+    controls = SceneFileControls(app.server.gui, s, exports)
+    before = [(ob.centre, ob.radius) for _, ob in s.obstacle_items()]
+    doc = json.loads(text_of(GOOD))
+    doc["obstacles"][1]["radius"] = -1
+    (exports / "broken.json").write_text(json.dumps(doc))
+    assert not controls.load("broken.json")
+    assert not controls.load("/etc/passwd")  # not listed from the export folder
+    assert [(ob.centre, ob.radius) for _, ob in s.obstacle_items()] == before

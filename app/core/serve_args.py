@@ -14,6 +14,7 @@ from app.core import robot_arg
 from app.core.ranges import RANGES
 from app.core.scenes import SCENES
 from app.core.tasks import TASKS
+from app.scene_file_gui import scene_value
 from robot.objectives import METHODS, EscapeVelocity
 
 CLI_FLAGS = {
@@ -39,7 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     baselines = tuple(m for m in METHODS if m != EscapeVelocity.name)
     parser.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 = any free port)")
-    parser.add_argument("--scene", choices=sorted(SCENES), default="paper-6.2", help="initial preset scene")
+    parser.add_argument(
+        "--scene",
+        type=scene_value,
+        default="paper-6.2",
+        metavar="|".join(sorted(SCENES)) + "|PATH.json",
+        help="initial preset scene, or a scene file (docs/SCENES.md)",
+    )
     parser.add_argument(
         "--method", choices=tuple(METHODS), default=EscapeVelocity.name, help="objective of the main arm"
     )
