@@ -184,7 +184,7 @@ def test_a_scene_saved_from_the_page_loads_back_to_the_same_scene(page) -> None:
     settings = s.settings
     controls.name.value = "../../etc/My Scene!"  # a path in the name is dropped: the export folder only
     path = controls.save()
-    assert path == exports.resolve() / "My_Scene.json" and path.is_file()
+    assert path is not None and path == exports.resolve() / "My_Scene.json" and path.is_file()
     assert "My_Scene.json" in controls.files.options
     saved = sf.load(path)
     assert [(o.a, o.radius) for o in saved.obstacles] == before
