@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench results soak clean docker-smoke
+.PHONY: run test lint bench results soak clean docker-smoke gallery
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)  ## lint, type check and the whole test suite
 
 bench: $(STAMP)
 	$(BIN)/lwa4-avoid bench --json out/bench.json
+
+gallery: $(STAMP)  ## record the paper's scenes into the static site static/ (lwa4-avoid gallery)
+	$(BIN)/lwa4-avoid gallery
 
 docker-smoke:  ## build the image and run the headless CI check in it (exit 2 without a Docker engine)
 	scripts/docker-smoke.sh
