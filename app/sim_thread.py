@@ -282,14 +282,18 @@ class SimThread:
         self.latest = self._publish(status)
 
     def _publish(self, status: Status) -> Published:
-        core = self.core
-        return Published(
-            main=core.main.snapshot(),
-            ghost=core.ghost.snapshot() if core.ghost is not None else None,
-            settings=core.settings,
-            obstacles=core.obstacles,
-            status=status,
-            stats=replace(core.stats),
-            goal=core.goal,
-            path=core.path(),
-        )
+        return publish(self.core, status)
+
+
+def publish(core: SimCore, status: Status) -> Published:
+    """A :class:`Published` record of copied snapshots of ``core`` (the thread's, or a recorder's)."""
+    return Published(
+        main=core.main.snapshot(),
+        ghost=core.ghost.snapshot() if core.ghost is not None else None,
+        settings=core.settings,
+        obstacles=core.obstacles,
+        status=status,
+        stats=replace(core.stats),
+        goal=core.goal,
+        path=core.path(),
+    )
