@@ -16,8 +16,8 @@ run: $(STAMP)  ## the interactive server on http://127.0.0.1:8080
 	$(BIN)/lwa4-avoid serve
 
 test: $(STAMP)  ## lint, type check and the whole test suite
-	$(BIN)/ruff check robot app tests
-	$(BIN)/ruff format --check robot app tests
+	$(BIN)/ruff check robot app tests examples
+	$(BIN)/ruff format --check robot app tests examples
 	$(BIN)/mypy
 	$(BIN)/pytest -q
 
