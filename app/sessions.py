@@ -36,6 +36,7 @@ from app.core.simcore import SimCore
 from app.core.tasks import finite_tuple
 from app.gui import Panel
 from app.scene import SceneView
+from app.scene_file_gui import SceneFileControls
 from app.sim_thread import Published, SimThread
 from app.wire import PAIR_HZ, PLOT_HZ
 from robot import model as robot_model
@@ -123,6 +124,7 @@ class Session:
         self.view.set_props(scene.setup.props)
         self.view.sync_obstacles(self.obstacle_items())
         self.panel = Panel(target, self, self._settings, options.scene)
+        self.scene_files = SceneFileControls(target.gui, self, self.export_dir)
         self._recording: tuple[Any, float, float, viser.ClientHandle] | None = None
         self._ticks = 0
         self._last_pub: Published | None = None
