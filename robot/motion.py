@@ -16,7 +16,6 @@ as ``D (1 - (1 + w t) exp(-w t))``, 90 % of it after ``t90 = 3.890 / w`` (130 ms
 default ``w = 30`` rad/s), never overshooting; a target moving at constant speed is followed
 ``2 / w`` behind (67 ms). The acceleration bound acts through a rate limit of
 ``e max_acc / (2 w)`` (2.3 m/s by default): a large jump travels at that speed, then settles.
-
 Pure: no I/O, no threads; the stateful classes are owned by one thread (the simulation's).
 """
 
@@ -31,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from robot.errors import InvalidParameter, check_point, check_range
-from robot.sim import Obstacles
+from robot.obstacles import Obstacles
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -314,35 +313,30 @@ class Sinusoid:
 
 
 def _check_motions(motions: Sequence[Motion]) -> tuple[Motion, ...]:
-    out = tuple(motions)
-    for m in out:
+    for m in motions:
         if not (callable(getattr(m, "position", None)) and callable(getattr(m, "velocity", None))):
             raise InvalidParameter(f"a motion needs position(t) and velocity(t), got {m!r}")
-    return out
+    return tuple(motions)
 
 
 def obstacles_at(motions: Sequence[Motion], radii: Sequence[float] | None, t: float) -> Obstacles:
-    """The obstacles of ``motions`` at time ``t`` [s] (centres, radii [m], velocities [m/s],
-    accelerations [m/s^2] as central differences of the velocities over ``ACCELERATION_STEP``).
+    """The obstacles of ``motions`` at time ``t`` [s]: centres, radii [m], velocities [m/s],
+    accelerations [m/s^2] (central differences of the velocities over ``ACCELERATION_STEP``).
 
     Raises:
-        InvalidParameter: a motion without ``position``/``velocity``, radii of another count,
-            or values :meth:`robot.sim.Obstacles.of` refuses.
-    """
+        InvalidParameter: a motion without ``position``/``velocity``, radii of another count, or
+            values :meth:`robot.obstacles.Obstacles.of` refuses."""
     ms = _check_motions(motions)
     if not ms:
         return Obstacles.of(np.zeros((0, 3)))
     c = np.array([m.position(t) for m in ms])
     w = np.array([m.velocity(t) for m in ms])
-    h = ACCELERATION_STEP
+    h = ACCELERATION_STEP  # a velocity jump shows as the acceleration that reaches it in one 1 ms step
     a = (np.array([m.velocity(t + h) for m in ms]) - np.array([m.velocity(t - h) for m in ms])) / (2.0 * h)
     return Obstacles.of(c, None if radii is None else list(radii), w, a)
 
 
-ACCELERATION_STEP = 5e-4
-"""Half-width of the central difference that gives a scripted obstacle's acceleration [s]: half
-the default step, so that a velocity jump (a motion starting from rest) shows as the acceleration
-that reaches the new velocity in one step."""
+ACCELERATION_STEP = 5e-4  # half-width of the central difference of a scripted acceleration [s]
 
 
 class PositionFilter:

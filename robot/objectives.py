@@ -164,9 +164,10 @@ class ReciprocalDistance(_Compiled):
 @dataclass(frozen=True)
 class BarrierQp(_Compiled):
     """The control-barrier QP (``cbf-qp``): no obstacle term in g (the null space only damps
-    self-motion through K_N); each step a QP keeps the command closest, in the metric of M, to
-    what Eq. (11)-(13) command, subject to a barrier on every pair distance in range and the
-    arm's limits (:mod:`robot.qp`, :mod:`robot.kernels.barrier`).
+    self-motion through K_N); each step a QP keeps the command closest, in the metric of M plus
+    ``task_weight`` times the tip's acceleration error, to what Eq. (11)-(13) command, subject to
+    a barrier on every pair distance in range and the arm's limits (:mod:`robot.qp`,
+    :mod:`robot.kernels.barrier`).
 
     ``escape_speed`` is zero: the obstacles act through the QP's constraints, not through g.
     """
@@ -181,6 +182,8 @@ class BarrierQp(_Compiled):
     """Pair distance below which a link-obstacle pair enters the QP [m]."""
     slack_weight: float = default("slack_weight")
     """Linear penalty on the slack [N·m·s^2/m]."""
+    task_weight: float = default("task_weight")
+    """Weight of the task acceleration error in the cost [kg]."""
     name: ClassVar[str] = "cbf-qp"
     kernel_code: ClassVar[int] = K.OBJ_NONE
 
@@ -190,6 +193,7 @@ class BarrierQp(_Compiled):
         param("d_safe").check(self.d_safe)
         param("cbf_influence").check(self.influence, "influence")
         param("slack_weight").check(self.slack_weight)
+        param("task_weight").check(self.task_weight)
         if self.influence <= self.d_safe:
             raise InvalidParameter(
                 f"influence ({self.influence:g} m) must exceed d_safe ({self.d_safe:g} m): "

@@ -20,12 +20,14 @@ FloatArray = npt.NDArray[np.float64]
 
 EPS_ABS = 1e-9
 """Absolute tolerance of the solver on the primal and dual residuals."""
-EPS_GAP = 1e-9
-"""Absolute tolerance on the duality gap (complementary slackness)."""
+EPS_GAP = 1e-7
+"""Absolute tolerance on the duality gap (complementary slackness); tighter, a solve whose
+residuals are at 1e-11 can still run out of iterations on the gap's rounding."""
 MAX_ITER = 300
 """Iterations after which a solve stops: a warm-started one is then redone from scratch, a cold
 one counts as failed (the command falls back, see :func:`robot.kernels.qp_apply`)."""
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_MAX_ITER = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
 
 
 class BarrierFilter:
@@ -38,7 +40,8 @@ class BarrierFilter:
     Attributes:
         H, g, C, l, u: The last QP: ``min 1/2 x^T H x + g^T x`` s.t. ``l <= C x <= u``, ``x = (qdd, sigma)``.
         solve_s: Wall time of the last ``update`` + ``solve`` [s] (the QP's share of a step).
-        cold_solves: Solves started from scratch (the first, and warm starts that got stuck).
+        cold_solves: Solves started from scratch (the first, warm starts that got stuck, relaxed ones).
+        relaxed_solves: Steps whose hard-barrier QP had no solution (solved with the slack).
     """
 
     def __init__(self, nv: int, n_prim: int, n_obs: int, n_self: int) -> None:
@@ -50,6 +53,7 @@ class BarrierFilter:
         self.u = np.zeros(n_in)
         self.solve_s = 0.0
         self.cold_solves = 0
+        self.relaxed_solves = 0
         self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in)
         settings = self._qp.settings
         settings.eps_abs = EPS_ABS
@@ -62,6 +66,15 @@ class BarrierFilter:
         settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._started = False
 
+    def _cold(self) -> None:
+        """Solve the current QP from scratch (no warm start)."""
+        qp = self._qp
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        qp.init(self.H, self.g, None, None, self.C, self.l, self.u)
+        qp.solve()
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self.cold_solves += 1
+
     @property
     def results(self) -> proxsuite.proxqp.Results:
         """The solver's last results: ``x``, the inequality multipliers ``z``, ``info``."""
@@ -73,26 +86,37 @@ class BarrierFilter:
         prm: FloatArray,
         geo: FloatArray,
         pair_index: FloatArray,
+        obstacles: FloatArray,
         motion: FloatArray,
         limits: FloatArray,
         state: FloatArray,
         out: FloatArray,
     ) -> None:
-        """Assemble, solve and apply one step's QP (after :func:`robot.kernels.control_step`)."""
-        K.qp_assemble(ptrs, prm, geo, pair_index, motion, limits, state, out, self.H, self.g, self.C, self.l, self.u)
+        """Assemble, solve and apply one step's QP (after :func:`robot.kernels.control_step`).
+
+        Two stages: the barriers hard first (the slack held at 0), warm-started; only when that
+        QP has no solution are the barriers relaxed through the penalised slack. A warm start
+        that stops short (the active set jumped) is redone from scratch before giving up.
+        """
+        K.qp_assemble(
+            ptrs, prm, geo, pair_index, obstacles, motion, limits, state, out, self.H, self.g, self.C, self.l, self.u
+        )
         t0 = time.perf_counter()
         qp = self._qp
+        self.u[-1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
+        status = None
         if self._started:
             qp.update(H=self.H, g=self.g, C=self.C, l=self.l, u=self.u)
             qp.solve()
-        if not self._started or qp.results.info.status != _SOLVED:
-            # the first step, or a warm start that got stuck (the active set jumped): solve afresh
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-            qp.init(self.H, self.g, None, None, self.C, self.l, self.u)
-            qp.solve()
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self._started = True
-            self.cold_solves += 1
+            status = qp.results.info.status
+        if status is None or status == _MAX_ITER:
+            self._cold()
+            status = qp.results.info.status
+        if status != _SOLVED:  # stage 2: no command meets every barrier within the limits
+            self.u[-1] = np.inf
+            self._cold()
+            self.relaxed_solves += 1
+        self._started = True
         self.solve_s = time.perf_counter() - t0
         info = qp.results.info
         n_obs = motion.shape[0]

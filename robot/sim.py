@@ -198,10 +198,14 @@ class Simulation:
             prm[K.P_QP], prm[K.P_LIMITS] = 1.0, 0.0
             prm[K.P_CBF_K1], prm[K.P_CBF_K2], prm[K.P_CBF_D_SAFE] = qp.k1, qp.k2, qp.d_safe
             prm[K.P_CBF_INFLUENCE], prm[K.P_CBF_SLACK_WEIGHT] = qp.influence, qp.slack_weight
+            prm[K.P_CBF_TASK_WEIGHT] = qp.task_weight
         self._new_filter(len(self.obstacles))
-        self._gravity_only = cp.compensation == "gravity"
+        # The QP writes its barriers on the acceleration the plant will have: its N is always the
+        # full one (Coriolis and gravity), whatever the paper's controller would use.
+        compensation = "full" if qp is not None else cp.compensation
+        self._gravity_only = compensation == "gravity"
         # Addresses of this simulation's own pin.Data arrays, read in place by the kernels.
-        self._ptrs = K.pointer_table(self._data, self.collision.pose_joints, cp.compensation)
+        self._ptrs = K.pointer_table(self._data, self.collision.pose_joints, compensation)
 
     def _new_filter(self, n_obs: int) -> None:
         """A fresh QP for ``n_obs`` obstacles when the method is ``cbf-qp`` (else none)."""
@@ -372,7 +376,7 @@ class Simulation:
         ptrs, prm, geo, pairs, obs = self._ptrs, self._prm, self._geo, self._pair_index, self.obstacles.table
         K.control_step(ptrs, prm, geo, pairs, obs, self._task, self._limits, s.buf, o.buf)
         if self._filter is not None:
-            self._filter.step(ptrs, prm, geo, pairs, self.obstacles.motion, self._limits, s.buf, o.buf)
+            self._filter.step(ptrs, prm, geo, pairs, obs, self.obstacles.motion, self._limits, s.buf, o.buf)
         pin.aba(model, data, q, v, o.vecs[K.V_TAU])
         if K.plant_step(ptrs, prm, geo, pairs, len(obs), self._limits, s.buf, o.buf, self.recorder.rows):
             raise SimulationDiverged(
@@ -434,7 +438,7 @@ class Simulation:
             ),
         )
 
-    def qp_report(self) -> dict[str, float | int]:
+    def qp_report(self) -> dict[str, float | int | None]:
         """The barrier QP's figures since the last reset (empty unless the method is ``cbf-qp``).
 
         ``qp_slack_steps``: steps relaxed through the slack; ``qp_failed_steps``: steps the solver
@@ -446,12 +450,16 @@ class Simulation:
         if self._prm[K.P_QP] <= 0.0:
             return {}
         c = self.state.clock
+
+        def mm(x: float) -> float | None:  # None: no pair was ever in range on a solved step
+            return round(float(x) * 1000.0, 4) if np.isfinite(x) else None
+
         return {
             "qp_slack_steps": int(c[K.C_QP_SLACK_STEPS]),
             "qp_failed_steps": int(c[K.C_QP_FAILED_STEPS]),
             "qp_max_slack": round(float(c[K.C_QP_MAX_SLACK]), 6),
-            "qp_min_clearance_mm": round(float(c[K.C_QP_MIN_CLEARANCE]) * 1000.0, 4),
-            "qp_max_shortfall_mm": round(float(c[K.C_QP_MAX_VIOLATION]) * 1000.0, 4),
+            "qp_min_clearance_mm": mm(c[K.C_QP_MIN_CLEARANCE]),
+            "qp_max_shortfall_mm": mm(c[K.C_QP_MAX_VIOLATION]),
         }
 
     def limit_report(self) -> dict[str, float | int]:

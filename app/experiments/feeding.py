@@ -59,7 +59,7 @@ from robot import controller as ctl
 from robot import feeding_scene as fs
 from robot import patient as pt
 from robot.errors import SimulationDiverged
-from robot.matching import equal_null_space_speed_gain, initial_null_space_speed
+from robot.matching import BASELINES, equal_null_space_speed_gain, initial_null_space_speed
 from robot.model import RobotModel
 from robot.motion import ScriptedObstacles
 from robot.objectives import EscapeVelocity
@@ -136,7 +136,10 @@ def matched_v_m(spec: RunSpec, target: float) -> RunSpec:
 
 
 def matched_gain(spec: RunSpec, method: str, target: float) -> RunSpec:
-    """``spec`` with the baseline ``method`` at the gain of initial null-space speed ``target``."""
+    """``spec`` with the baseline ``method`` at the gain of initial null-space speed ``target``
+    (the QP method has no gain: its barrier parameters come from the table)."""
+    if method not in BASELINES:
+        return replace(spec, label=method, method=method)
     motion = spec.obstacle_motion
     assert motion is not None
     gain = equal_null_space_speed_gain(

@@ -58,6 +58,9 @@ def _title(r: RunResult) -> str:
     s = r.summary
     if s["method"] == "escape-velocity":
         return f"escape velocity, v_m = {s['v_m']:.3g} m/s, λ = {s['lambda']:g} m"
+    if s.get("barrier"):
+        b = s["barrier"]
+        return f"control-barrier QP, d_safe = {b['d_safe_m'] * 1000:g} mm, k1 = {b['k1']:g}, k2 = {b['k2']:g}"
     return f"{s['method']}, gain {s['gain']:.3g} (same initial null-space speed)"
 
 

@@ -30,13 +30,16 @@ from app.experiments.specs import (
 )
 from app.experiments.summary import model_params
 from robot.errors import InvalidParameter
-from robot.matching import equal_null_space_speed_gain
+from robot.matching import BASELINES, equal_null_space_speed_gain
 from robot.objectives import EscapeVelocity
 from robot.sim import SimParams
 
 
 def matched_spec(spec: RunSpec, method: str, target: float) -> RunSpec:
-    """``spec`` with the baseline ``method`` at the gain of initial null-space speed ``target``."""
+    """``spec`` with the baseline ``method`` at the gain of initial null-space speed ``target``
+    (the QP method has no gain: its barrier parameters come from the table)."""
+    if method not in BASELINES:
+        return replace(spec, method=method)
     params = SimParams(
         controller=spec.controller, dt=spec.dt, joint_limits=spec.joint_limits, torque_limits=spec.torque_limits
     )

@@ -19,7 +19,7 @@ from app.experiments.results import FloatArray, RunResult
 from app.experiments.specs import AFTER_S, UPPER_ARM, RunSpec, reading_of
 from robot import description as desc
 from robot.model import RobotModel
-from robot.objectives import EscapeVelocity
+from robot.objectives import BarrierQp, EscapeVelocity
 from robot.sim import Simulation
 from robot.trajectory import Hold, Line, Trajectory
 
@@ -113,6 +113,20 @@ def max_torque_step(tau: FloatArray, t: FloatArray, first: int = 2) -> tuple[flo
     return float(d[k, j]), float(t[k + first]), int(j) + 1
 
 
+def barrier_summary(objective: object) -> dict[str, float] | None:
+    """The QP method's barrier parameters (None for the other methods)."""
+    if not isinstance(objective, BarrierQp):
+        return None
+    return {
+        "k1": objective.k1,
+        "k2": objective.k2,
+        "d_safe_m": objective.d_safe,
+        "influence_m": objective.influence,
+        "slack_weight": objective.slack_weight,
+        "task_weight": objective.task_weight,
+    }
+
+
 def run_summary(
     spec: RunSpec, sim: Simulation, duration_s: float, wall_s: float, diverged: str | None
 ) -> dict[str, Any]:
@@ -187,7 +201,8 @@ def run_summary(
         "v_m": _r(objective.v_m, 6) if is_ev else None,  # type: ignore[attr-defined]
         "lambda": objective.length_scale if is_ev else None,  # type: ignore[attr-defined]
         "v_ref": spec.v_ref,  # the objective may carry it as the equivalent v_m
-        "gain": None if is_ev else objective.gain,  # type: ignore[attr-defined]
+        "gain": getattr(objective, "gain", None),
+        "barrier": barrier_summary(objective),
         "speed": traj.speed if isinstance(traj, Line) else 0.0,
         "trajectory": trajectory_summary(traj),
         "compensation": sim.params.controller.compensation,
@@ -217,6 +232,7 @@ def run_summary(
         "max_orientation_error_deg": None if orientation_deg is None else _r(orientation_deg.max(), 4),
         **reading_summary(sim),
         **sim.limit_report(),
+        **sim.qp_report(),
         "diverged": diverged,
         "duration_s": _r(duration_s, 6),
         "simulated_s": _r(sim.t, 4),

@@ -29,7 +29,7 @@ Two identities, exact in real arithmetic, keep the controller O(m nv) instead of
 
 from __future__ import annotations
 
-from robot.kernels.barrier import count_qp, point_motion, qp_apply, qp_assemble, rows_of
+from robot.kernels.barrier import count_qp, obstacle_pair_terms, point_motion, qp_apply, qp_assemble, rows_of
 from robot.kernels.control import (
     computed_torque,
     damped_pinv,
@@ -94,6 +94,7 @@ from robot.kernels.layout import (
     P_CBF_K1,
     P_CBF_K2,
     P_CBF_SLACK_WEIGHT,
+    P_CBF_TASK_WEIGHT,
     P_CLAMP,
     P_DAMPING,
     P_DIR_D,
@@ -270,6 +271,7 @@ __all__ = [
     "P_CBF_K1",
     "P_CBF_K2",
     "P_CBF_SLACK_WEIGHT",
+    "P_CBF_TASK_WEIGHT",
     "P_CLAMP",
     "P_DAMPING",
     "P_DIR_D",
@@ -377,6 +379,7 @@ __all__ = [
     "null_space_error",
     "null_space_term",
     "null_space_w",
+    "obstacle_pair_terms",
     "obstacle_pairs",
     "orientation_error",
     "output_layout",

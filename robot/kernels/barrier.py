@@ -2,31 +2,36 @@
 from its solution.
 
 The method ``cbf-qp`` filters what Eq. (11)-(13) command with no obstacle term (``g = 0``, the
-null space only damps self-motion through K_N): ``qdd_11``. Each step solves, over
+null space only damps self-motion through K_N): ``qdd_11``. The cost weighs a change of the tip's
+acceleration ``J (qdd - qdd_11)`` by ``w_t`` (``task_weight``) beside the M-weighted change, so
+that the QP clears an obstacle through self-motion where it can and gives up tracking only where
+it must. Each step solves, over
 ``x = (qdd, sigma)``,
 
-    min  1/2 (qdd - qdd_11)^T M (qdd - qdd_11) + 1/2 eps sigma^2 + w sigma
+    min  1/2 (qdd - qdd_11)^T (M + w_t J^T J) (qdd - qdd_11) + 1/2 eps sigma^2 + w sigma
     s.t. u^T J_c qdd + sigma >= -u^T Jdot_c v + u^T a_o - k1 d_dot - k2 (d - d_safe)   (every pair in range)
          lo <= qdd <= hi                          (position limits with braking, speed limits)
          -tau_max - N <= M qdd <= tau_max - N      (torque limits, tau = M qdd + N)
          sigma >= 0
 
 The barrier row is the second-order condition ``d_dd + k1 d_dot + k2 (d - d_safe) >= 0`` with
-``d_dot = u^T (J_c v - v_o)`` and ``d_dd ~ u^T (J_c qdd + Jdot_c v - a_o)``, where ``c`` is the
-closest point on the primitive's axis (a point fixed on the link at this instant) and ``u`` the
-unit direction from the obstacle (or the other primitive) to it. The curvature term of the
-distance (``|v_perp|^2 / r`` for a point and a sphere) is left out, as is usual for this
-constraint; for a point it is never negative, so leaving it out only makes the row stricter.
+``d_dot = u^T (J_c v - v_o)`` and ``d_dd = u^T (J_c qdd + Jdot_c v - a_o) + drift terms``, where
+``c`` is the closest point on the primitive's axis (a point fixed on the link at this instant)
+and ``u`` the unit direction from the obstacle (or the other primitive) to it. For a link and an
+obstacle the drift terms are written out exactly (:func:`obstacle_pair_terms`: the closest point
+sliding along a turning link, the direction turning); leaving them out, as the usual form of
+this constraint does, let a turning link come 3 mm inside d_safe on the tests' scenes. For a
+self pair they are left out (two sliding points).
 With ``k1 = p1 + p2`` and ``k2 = p1 p2`` the row is the exponential barrier whose set
 ``d_dot + p1 (d - d_safe) >= 0`` is kept invariant. A pair whose distance no joint's
 acceleration changes (the base column, turning about its own axis) gets no row: no command can
 move it away, and its row could only ever be met by slack.
 
-The slack ``sigma`` [m/s^2] enters every barrier row alike; its linear weight ``w`` is an exact
-penalty (zero slack whenever the barriers can be met), its small quadratic weight keeps the
-Hessian positive definite. The solver's variable is ``s = w sigma``: the multiplier of ``s >= 0``
-is then 1 instead of ``w``, so the dual residual can reach the solver's tolerance in floating
-point (with ``w`` = 1e6 it could not: the residual's rounding alone is about 1e-10).
+The slack ``sigma`` [m/s^2] enters every barrier row alike. :class:`robot.qp.BarrierFilter`
+first solves with ``sigma`` held at 0 (the barriers hard) and relaxes it only when that QP has no
+solution; then ``w`` trades the barriers' shortfall against the cost, and the small quadratic
+weight keeps the Hessian positive definite. The solver's variable is ``s = w sigma`` (its
+multiplier 1 rather than ``w``: the residuals stay within reach of the tolerance).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from robot.kernels.control import task_jacobian
 from robot.kernels.layout import (
     C_QP_FAILED_STEPS,
     C_QP_MAX_SLACK,
@@ -46,18 +52,21 @@ from robot.kernels.layout import (
     G_NJ,
     G_RADIUS,
     P_A_MAX,
+    P_AXES,
     P_CBF_D_SAFE,
     P_CBF_INFLUENCE,
     P_CBF_K1,
     P_CBF_K2,
     P_CBF_SLACK_WEIGHT,
+    P_CBF_TASK_WEIGHT,
     P_DT,
     P_LIMIT_MARGIN,
+    P_M,
     P_NV,
     P_SELF_INFLUENCE,
+    P_TOOL_NJ,
     P_TORQUE_SAT,
     PAIR_D,
-    PAIR_P,
     PAIR_U,
     PT_DJ,
     PT_J,
@@ -72,6 +81,7 @@ from robot.kernels.layout import (
     S_QP_SHORTFALL,
     S_QP_SLACK,
     S_QP_STATUS,
+    S_X,
     SELF_D,
     SELF_D_SAFE_FRACTION,
     SELF_PA,
@@ -85,6 +95,7 @@ from robot.kernels.layout import (
     _voidptr,
 )
 from robot.kernels.limits import acceleration_box
+from robot.kernels.pairs import primitive_segments
 
 SLACK_EPS = 1.0
 """Quadratic weight of the slack [N·m·s^4/m^2]: only to keep the Hessian positive definite."""
@@ -103,7 +114,7 @@ def rows_of(n_prim: int, n_obs: int, n_self: int, nv: int) -> tuple[int, int]:
 @_jit
 def point_motion(
     J6: FloatArray, dJ6: FloatArray, nj: int, c: FloatArray, v: FloatArray, Jc: FloatArray, vel: FloatArray,
-    acc: FloatArray,
+    acc: FloatArray, omega: FloatArray,
 ) -> None:  # fmt: skip
     """Linear Jacobian, velocity and velocity-product acceleration of a point fixed on a link.
 
@@ -115,6 +126,7 @@ def point_motion(
         Jc: Output ``(3, nv)``: ``J_c[:, j] = v_j + w_j x c`` (zero past ``nj``).
         vel: Output ``(3,)`` ``J_c v`` [m/s].
         acc: Output ``(3,)`` ``Jdot_c v`` [m/s^2]: ``sum_j (dv_j + dw_j x c) v_j + omega x vel``.
+        omega: Output ``(3,)``: the link's angular velocity [rad/s].
     """
     nv = Jc.shape[1]
     w0 = w1 = w2 = 0.0
@@ -141,26 +153,79 @@ def point_motion(
     acc[0] += w1 * vel[2] - w2 * vel[1]
     acc[1] += w2 * vel[0] - w0 * vel[2]
     acc[2] += w0 * vel[1] - w1 * vel[0]
+    omega[0], omega[1], omega[2] = w0, w1, w2
+
+
+@_jit
+def obstacle_pair_terms(
+    J6: FloatArray, dJ6: FloatArray, nj: int, seg: FloatArray, rk: float, d: float, u: FloatArray,
+    o: FloatArray, motion: FloatArray, v: FloatArray, Jrow: FloatArray, work: FloatArray,
+) -> tuple[float, float]:  # fmt: skip
+    """``d_dot`` and the drift of ``d_dd = Jrow . qdd + drift`` for a capsule and a sphere, exactly.
+
+    With ``r = c - o`` from the sphere's centre to the closest axis point ``c = a + s e``
+    (``e = b - a``), ``rho = |r|`` and ``u = r / rho``: ``d_dot = u . (v_c - v_o)`` and
+
+        d_dd = u . (a_c - a_o) + 2 s_dot u . (omega x e) + (|r_dot|^2 - (u . r_dot)^2) / rho,
+
+    ``a_c = J_c qdd + Jdot_c v`` the acceleration of the material point at ``c``,
+    ``r_dot = v_c - v_o + s_dot e`` and, while ``c`` is inside the segment, ``s_dot =
+    -((omega x e) . r + e . (v_c - v_o)) / |e|^2`` (zero at an end or for a sphere). The last two
+    terms are the closest point sliding along a turning link and the direction ``u`` turning.
+
+    Args:
+        seg: The capsule's axis end points ``(6,)`` [m]; ``rk`` its radius, ``d`` the pair distance, ``u``
+            the unit direction from the sphere to the capsule, ``o`` the sphere's centre.
+        motion: The sphere's velocity and acceleration ``(6,)``.
+        Jrow: Output ``(nv,)``: ``u^T J_c``.
+        work: Scratch ``(3, nv + 4)``.
+    """
+    nv = Jrow.shape[0]
+    e0, e1, e2 = seg[3] - seg[0], seg[4] - seg[1], seg[5] - seg[2]
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    s = 0.0
+    if ee > 0.0:
+        s = ((o[0] - seg[0]) * e0 + (o[1] - seg[1]) * e1 + (o[2] - seg[2]) * e2) / ee
+        s = min(max(s, 0.0), 1.0)
+    c = work[:, nv]
+    c[0], c[1], c[2] = seg[0] + s * e0, seg[1] + s * e1, seg[2] + s * e2
+    rho = math.sqrt((c[0] - o[0]) ** 2 + (c[1] - o[1]) ** 2 + (c[2] - o[2]) ** 2)
+    Jc, vel, acc, om = work[:, :nv], work[:, nv + 1], work[:, nv + 2], work[:, nv + 3]
+    point_motion(J6, dJ6, nj, c, v, Jc, vel, acc, om)
+    for j in range(nv):
+        Jrow[j] = u[0] * Jc[0, j] + u[1] * Jc[1, j] + u[2] * Jc[2, j]
+    w0, w1, w2 = vel[0] - motion[0], vel[1] - motion[1], vel[2] - motion[2]
+    d_dot = u[0] * w0 + u[1] * w1 + u[2] * w2
+    drift = u[0] * (acc[0] - motion[3]) + u[1] * (acc[1] - motion[4]) + u[2] * (acc[2] - motion[5])
+    if ee > 0.0 and 0.0 < s < 1.0:
+        de0, de1, de2 = om[1] * e2 - om[2] * e1, om[2] * e0 - om[0] * e2, om[0] * e1 - om[1] * e0
+        u_de = u[0] * de0 + u[1] * de1 + u[2] * de2
+        s_dot = -(rho * u_de + e0 * w0 + e1 * w1 + e2 * w2) / ee
+        drift += 2.0 * s_dot * u_de
+        w0, w1, w2 = w0 + s_dot * e0, w1 + s_dot * e1, w2 + s_dot * e2
+    if rho > 1e-9:
+        u_w = u[0] * w0 + u[1] * w1 + u[2] * w2
+        drift += (w0 * w0 + w1 * w1 + w2 * w2 - u_w * u_w) / rho
+    return d_dot, drift
 
 
 @_jit
 def _barrier_row(
-    C: FloatArray, lo: FloatArray, up: FloatArray, row: int, u: FloatArray, Jrel: FloatArray, vrel: FloatArray,
-    arel: FloatArray, d: float, d_safe: float, k1: float, k2: float, w: float,
+    C: FloatArray, lo: FloatArray, up: FloatArray, row: int, Jrow: FloatArray, d_dot: float, drift: float,
+    d: float, d_safe: float, k1: float, k2: float, w: float,
 ) -> bool:  # fmt: skip
-    """Row ``u^T Jrel qdd + s / w >= -u^T arel - k1 u^T vrel - k2 (d - d_safe)``; a free row
-    (returns False) when no joint's acceleration changes ``d`` (``|u^T Jrel| < ROW_EPS``)."""
-    nv = Jrel.shape[1]
+    """Row ``Jrow qdd + s / w >= -drift - k1 d_dot - k2 (d - d_safe)`` (``d_dd = Jrow qdd + drift``);
+    a free row (returns False) when no joint's acceleration changes ``d`` (``|Jrow| < ROW_EPS``)."""
+    nv = Jrow.shape[0]
     norm = 0.0
     for j in range(nv):
-        C[row, j] = u[0] * Jrel[0, j] + u[1] * Jrel[1, j] + u[2] * Jrel[2, j]
-        norm += C[row, j] * C[row, j]
+        C[row, j] = Jrow[j]
+        norm += Jrow[j] * Jrow[j]
     if math.sqrt(norm) < ROW_EPS:
         _free_row(C, lo, up, row)
         return False
     C[row, nv] = 1.0 / w
-    d_dot = u[0] * vrel[0] + u[1] * vrel[1] + u[2] * vrel[2]
-    lo[row] = -(u[0] * arel[0] + u[1] * arel[1] + u[2] * arel[2]) - k1 * d_dot - k2 * (d - d_safe)
+    lo[row] = -drift - k1 * d_dot - k2 * (d - d_safe)
     up[row] = np.inf
     return True
 
@@ -179,6 +244,7 @@ def qp_assemble(
     prm: FloatArray,
     geo: FloatArray,
     pair_index: FloatArray,
+    obstacles: FloatArray,
     motion: FloatArray,
     limits: FloatArray,
     state: FloatArray,
@@ -192,6 +258,7 @@ def qp_assemble(
     """The QP's matrices after :func:`robot.kernels.step.control_step` wrote ``qdd_11`` and the pairs.
 
     Args:
+        obstacles: Obstacle centres and radii ``(n_obs, 4)`` [m].
         motion: Obstacle velocities and accelerations ``(n_obs, 6)`` [m/s, m/s^2].
         H, gq: Cost ``(nv + 1, nv + 1)``, ``(nv + 1,)``.
         C, lo, up: Inequality rows ``(n_in, nv + 1)`` in :func:`rows_of` order, and their bounds.
@@ -209,9 +276,18 @@ def qp_assemble(
     v = st[1]
     qdd11 = vecs[V_QDD]
     w = prm[P_CBF_SLACK_WEIGHT]
+    # the cost's metric: M (crba fills its upper triangle) plus the task weight times J^T J
+    m = int(prm[P_M])
+    J, Jd = np.empty((m, nv)), np.empty((m, nv))
+    x = scal[S_X : S_X + 3]
+    task_jacobian(J6, dJ6, x, int(prm[P_TOOL_NJ]), prm[P_AXES : P_AXES + m], v, J, Jd)
+    wt = prm[P_CBF_TASK_WEIGHT]
     for i in range(nv):
         for j in range(nv):
-            H[i, j] = M[min(i, j), max(i, j)]  # crba fills the upper triangle
+            jtj = 0.0
+            for r in range(m):
+                jtj += J[r, i] * J[r, j]
+            H[i, j] = M[min(i, j), max(i, j)] + wt * jtj
         H[i, nv] = H[nv, i] = 0.0
     H[nv, nv] = SLACK_EPS / (w * w)  # the variable is s = w sigma (see the module docstring)
     for i in range(nv):
@@ -224,8 +300,11 @@ def qp_assemble(
     d_safe, reach = prm[P_CBF_D_SAFE], prm[P_CBF_INFLUENCE]
     self_reach = prm[P_SELF_INFLUENCE]
     Ja, Jb = np.empty((3, nv)), np.empty((3, nv))
-    va, vb, aa, ab = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    va, vb, aa, ab, om = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     c, u = np.empty(3), np.empty(3)
+    Jrow, work = np.empty(nv), np.empty((3, nv + 4))
+    seg = np.empty((geo.shape[0], 6))
+    primitive_segments(geo, ptrs, seg)
     row = 0
     active = 0
     min_d, shortfall = np.inf, -np.inf
@@ -239,12 +318,10 @@ def qp_assemble(
             else:
                 for r in range(3):
                     u[r] = pairs[k, j, PAIR_U + r]
-                    c[r] = pairs[k, j, PAIR_P + r] + rk * u[r]  # the axis point the surface point faces
-                point_motion(J6, dJ6, nj, c, v, Ja, va, aa)
-                for r in range(3):
-                    va[r] -= motion[j, r]
-                    aa[r] -= motion[j, 3 + r]
-                if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, d_safe, k1, k2, w):
+                d_dot, drift = obstacle_pair_terms(
+                    J6, dJ6, nj, seg[k], rk, d, u, obstacles[j], motion[j], v, Jrow, work
+                )
+                if _barrier_row(C, lo, up, row, Jrow, d_dot, drift, d, d_safe, k1, k2, w):
                     active += 1
                     min_d = min(min_d, d)
                     shortfall = max(shortfall, d_safe - d)
@@ -253,23 +330,24 @@ def qp_assemble(
         d = self_out[s, SELF_D]
         if d >= self_reach:
             _free_row(C, lo, up, row)
-        else:
+        else:  # the two material points' relative motion (the sliding terms are left out here)
             ka, kb = int(pair_index[s, 0]), int(pair_index[s, 1])
             for r in range(3):
                 u[r] = self_out[s, SELF_U + r]
             for r in range(3):
                 c[r] = self_out[s, SELF_PA + r] + geo[ka, G_RADIUS] * u[r]
-            point_motion(J6, dJ6, min(int(geo[ka, G_NJ]), nv), c, v, Ja, va, aa)
+            point_motion(J6, dJ6, min(int(geo[ka, G_NJ]), nv), c, v, Ja, va, aa, om)
             for r in range(3):
                 c[r] = self_out[s, SELF_PB + r] - geo[kb, G_RADIUS] * u[r]
-            point_motion(J6, dJ6, min(int(geo[kb, G_NJ]), nv), c, v, Jb, vb, ab)
+            point_motion(J6, dJ6, min(int(geo[kb, G_NJ]), nv), c, v, Jb, vb, ab, om)
+            d_dot, drift = 0.0, 0.0
             for r in range(3):
-                va[r] -= vb[r]
-                aa[r] -= ab[r]
-                for j in range(nv):
-                    Ja[r, j] -= Jb[r, j]
+                d_dot += u[r] * (va[r] - vb[r])
+                drift += u[r] * (aa[r] - ab[r])
+            for j in range(nv):
+                Jrow[j] = u[0] * (Ja[0, j] - Jb[0, j]) + u[1] * (Ja[1, j] - Jb[1, j]) + u[2] * (Ja[2, j] - Jb[2, j])
             self_safe = SELF_D_SAFE_FRACTION * self_reach
-            if _barrier_row(C, lo, up, row, u, Ja, va, aa, d, self_safe, k1, k2, w):
+            if _barrier_row(C, lo, up, row, Jrow, d_dot, drift, d, self_safe, k1, k2, w):
                 active += 1
                 shortfall = max(shortfall, self_safe - d)
         row += 1
@@ -285,7 +363,7 @@ def qp_assemble(
     # torques: tau = M qdd + N within the effort limits
     for i in range(nv):
         for j in range(nv):
-            C[row, j] = H[i, j]
+            C[row, j] = M[min(i, j), max(i, j)]
         C[row, nv] = 0.0
         lo[row] = -limits[2, i] - N[i]
         up[row] = limits[2, i] - N[i]

@@ -118,9 +118,10 @@ P_ROT_D = 50  # the tool's desired world rotation for ORIENT_POSE, row-major (9)
 P_AXES = 59  # the task rows (up to 6): 0-2 position x, y, z; 3-5 rotation about world x, y, z
 P_SELF_INFLUENCE = 65  # distance within which a self-collision pair pushes [m]
 # The control-barrier QP (robot.kernels.barrier): on/off, k1 [1/s], k2 [1/s^2], d_safe [m],
-# influence distance [m], slack penalty [N·m·s^2/m].
+# influence distance [m], slack penalty [N·m·s^2/m], task weight [kg].
 P_QP, P_CBF_K1, P_CBF_K2, P_CBF_D_SAFE, P_CBF_INFLUENCE, P_CBF_SLACK_WEIGHT = 66, 67, 68, 69, 70, 71
-P_N = 72
+P_CBF_TASK_WEIGHT = 72  # weight of the task acceleration error in the QP's cost [kg]
+P_N = 73
 ORIENT_NONE, ORIENT_LEVEL, ORIENT_POSE = 0, 1, 2
 # Pointer table ``ptrs`` (int64): addresses of the arrays Pinocchio fills in its own Data
 # (Eigen, column-major), read in place without a Python-to-C++ copy: the world-frame joint

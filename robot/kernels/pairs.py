@@ -4,18 +4,28 @@ from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
+import numpy.typing as npt
+
 from robot.kernels.layout import (
     COINCIDENT_EPS,
+    G_AXIS,
+    G_CENTRE,
+    G_HALF,
+    G_POSE,
     G_RADIUS,
     PAIR_D,
     PAIR_P,
     PAIR_U,
+    PT_POSES,
     SELF_D,
     SELF_PA,
     SELF_PB,
     SELF_U,
     FloatArray,
     _jit,
+    _voidptr,
 )
 
 
@@ -130,3 +140,29 @@ def self_pairs(seg: FloatArray, geo: FloatArray, pair_index: FloatArray, out: Fl
         out[s, SELF_U] = u0
         out[s, SELF_U + 1] = u1
         out[s, SELF_U + 2] = u2
+
+
+@_jit
+def _pose(ptrs: npt.NDArray[np.int64], k: int) -> tuple[FloatArray, FloatArray]:
+    R = numba.farray(_voidptr(ptrs[PT_POSES + 2 * k]), (3, 3), np.float64)
+    p = numba.carray(_voidptr(ptrs[PT_POSES + 2 * k + 1]), (3,), np.float64)
+    return R, p
+
+
+@_jit
+def primitive_segments(geo: FloatArray, ptrs: npt.NDArray[np.int64], seg: FloatArray) -> None:
+    """World end points ``seg[k] = (a, b)`` of every primitive's axis (``a == b`` for a sphere).
+
+    Args:
+        geo: Primitive table ``(P, G_N)``.
+        ptrs: Pointer table; its poses are the joints' world placements after forward kinematics.
+        seg: Output ``(P, 6)`` [m].
+    """
+    for k in range(geo.shape[0]):
+        R, p = _pose(ptrs, int(geo[k, G_POSE]))
+        h = geo[k, G_HALF]
+        for i in range(3):
+            c = R[i, 0] * geo[k, G_CENTRE] + R[i, 1] * geo[k, G_CENTRE + 1] + R[i, 2] * geo[k, G_CENTRE + 2] + p[i]
+            x = R[i, 0] * geo[k, G_AXIS] + R[i, 1] * geo[k, G_AXIS + 1] + R[i, 2] * geo[k, G_AXIS + 2]
+            seg[k, i] = c - h * x
+            seg[k, 3 + i] = c + h * x

@@ -39,11 +39,7 @@ from robot.kernels.layout import (
     C_TORQUE_OVER,
     C_TORQUE_OVER_STEPS,
     C_VMAX,
-    G_AXIS,
-    G_CENTRE,
     G_GROUP,
-    G_HALF,
-    G_POSE,
     ORIENT_NONE,
     P_A_MAX,
     P_AXES,
@@ -81,7 +77,6 @@ from robot.kernels.layout import (
     PT_J,
     PT_M,
     PT_N,
-    PT_POSES,
     R_DAMPING2,
     R_EN,
     R_ERROR,
@@ -123,35 +118,9 @@ from robot.kernels.layout import (
     _voidptr,
 )
 from robot.kernels.limits import acceleration_box, saturate_in_null_space, scale_for_torque
-from robot.kernels.pairs import obstacle_pairs, self_pairs
+from robot.kernels.pairs import _pose, obstacle_pairs, primitive_segments, self_pairs
 from robot.kernels.subtask import subtask_vector
 from robot.kernels.task import task_sample
-
-
-@_jit
-def _pose(ptrs: npt.NDArray[np.int64], k: int) -> tuple[FloatArray, FloatArray]:
-    R = numba.farray(_voidptr(ptrs[PT_POSES + 2 * k]), (3, 3), np.float64)
-    p = numba.carray(_voidptr(ptrs[PT_POSES + 2 * k + 1]), (3,), np.float64)
-    return R, p
-
-
-@_jit
-def primitive_segments(geo: FloatArray, ptrs: npt.NDArray[np.int64], seg: FloatArray) -> None:
-    """World end points ``seg[k] = (a, b)`` of every primitive's axis (``a == b`` for a sphere).
-
-    Args:
-        geo: Primitive table ``(P, G_N)``.
-        ptrs: Pointer table; its poses are the joints' world placements after forward kinematics.
-        seg: Output ``(P, 6)`` [m].
-    """
-    for k in range(geo.shape[0]):
-        R, p = _pose(ptrs, int(geo[k, G_POSE]))
-        h = geo[k, G_HALF]
-        for i in range(3):
-            c = R[i, 0] * geo[k, G_CENTRE] + R[i, 1] * geo[k, G_CENTRE + 1] + R[i, 2] * geo[k, G_CENTRE + 2] + p[i]
-            x = R[i, 0] * geo[k, G_AXIS] + R[i, 1] * geo[k, G_AXIS + 1] + R[i, 2] * geo[k, G_AXIS + 2]
-            seg[k, i] = c - h * x
-            seg[k, 3 + i] = c + h * x
 
 
 @_jit
