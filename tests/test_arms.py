@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
 import re
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -241,3 +244,72 @@ def test_missing_meshes_missing_files_and_unknown_names_are_refused(tmp_path: Pa
     branched = _arm_urdf(tmp_path, [*_serial(5), ("jb", "l1", "b0", "revolute")])
     rob = arms.load_arm(branched, chain_end="l4")
     assert rob.nv == 5 and rob.locked_q.shape == (6,) and rob.active_joints == (0, 1, 2, 3, 4)
+
+
+# ---------------------------------------------------------------------------- the Panda in the page
+CHROMIUM = Path("/usr/bin/chromium")
+BROWSER_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+
+
+def _frames(page: Any, n: int = 2) -> None:
+    f0 = page.evaluate("window.__viserTestpoints.rendererInfo.render.frame")
+    page.wait_for_function(f"window.__viserTestpoints.rendererInfo.render.frame >= {f0 + n}", timeout=30000)
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not CHROMIUM.exists() and not os.environ.get("CI"), reason="Chromium is not at /usr/bin/chromium")
+def test_serve_robot_panda_draws_the_panda(tmp_path: Path) -> None:
+    """``lwa4-avoid serve --robot panda``: every Panda link in the page, the drawn arm covering
+    part of the view (screenshot with the arm shown minus the same view with it hidden).
+    ``LWA4_SCREENSHOT_DIR=docs/screenshots`` keeps the picture as ``panda.png``."""
+    from PIL import Image
+    from playwright.sync_api import sync_playwright
+
+    from app import cli
+    from app.core import robot_arg
+    from app.server import App, options_from_args
+
+    args = cli.build_parser().parse_args(["serve", "--robot", "panda", "--port", "0", "--export-dir", str(tmp_path)])
+    app = App(options_from_args(args), robot=robot_arg.load(args.robot, args.geometry)).start()
+    shots = Path(os.environ.get("LWA4_SCREENSHOT_DIR") or tmp_path)
+    try:
+        assert app.session.robot.arm == "panda" and app.session.robot.nv == 7
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=BROWSER_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(f"http://127.0.0.1:{app.port}/")
+            page.wait_for_function("window.__viserTestpoints && window.__viserTestpoints.rendererInfo", timeout=30000)
+            hand = "/arm/visual/" + "/".join([f"panda_link{k}" for k in range(1, 9)] + ["panda_hand"])
+            page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{hand!r}]", timeout=60000)
+            _frames(page)
+            for button in page.locator(".mantine-Notification-closeButton").all():
+                try:  # the software-rendering notice, in the way of the picture
+                    button.click(timeout=2000)
+                except Exception:
+                    pass
+            page.evaluate("document.querySelectorAll('.mantine-Notification-root').forEach(e => e.remove())")
+            page.mouse.move(200, 200)
+            time.sleep(1.0)
+            shots.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(shots / "panda.png"))
+            app.session.view.arm.set_visible(False)
+            time.sleep(0.5)
+            _frames(page)
+            page.screenshot(path=str(tmp_path / "no-arm.png"))
+            browser.close()
+        shown, hidden = (np.asarray(Image.open(f).convert("L"), dtype=int)[:, :950]
+                         for f in (shots / "panda.png", tmp_path / "no-arm.png"))  # fmt: skip
+        assert (np.abs(shown - hidden) > 30).sum() > 5000, "the Panda is not drawn"
+    finally:
+        assert app.close(timeout=1.0)
