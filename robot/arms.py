@@ -465,3 +465,30 @@ def load_spec(spec: ArmSpec, geometry: Geometry = "fitted") -> RobotModel:
         ),
         arm=spec.name,
     )
+
+
+def report(name: str) -> str:
+    """The fitted primitives of an arm and how far its visual vertices lie outside them, as Markdown
+    (``python -m robot.arms NAME``; the vertices as Pinocchio loads them, in each link's joint
+    frame of the reduced model)."""
+    rob = load_arm(name)
+    meshes = lwa4_model.link_meshes(rob.model, rob.visual_model)
+    lines = [f"{name}: {rob.nv} joints, {len(rob.collision)} primitives, {len(rob.collision.self_pairs)} self pairs, "
+             f"reach {rob.reach:.3f} m from {tuple(round(float(x), 3) for x in rob.reach_centre)}", "",
+             "| link | primitives | radii [mm] | half-lengths [mm] | vertices | max vertex excess [mm] |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for link in rob.collision.groups:
+        prims = [p for p in rob.collision.primitives if p.group == link]
+        fitted = [fit.FittedPrimitive(link, p.name, p.centre, p.axis, p.half_length, p.radius) for p in prims]
+        v = meshes[link][1]
+        worst = 1000 * float(fit.excess(v, fitted).max())
+        lines.append(f"| {link} | {len(prims)} | {', '.join(f'{1000 * p.radius:.1f}' for p in prims)} | "
+                     f"{', '.join(f'{1000 * p.half_length:.1f}' for p in prims)} | {len(v)} | {worst:.4f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+
+    for arg in sys.argv[1:] or list(PRESETS):
+        print(report(arg))

@@ -230,6 +230,29 @@ def _row(robot: RobotModel, scene: str, s: dict[str, Any], sim: Simulation) -> d
     }
 
 
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The runs as the Markdown table of ``docs/RESULTS.md`` ("Other arms")."""
+    lines = [
+        "| arm | scene | method | v_m [m/s] / gain | clearance: start, least [mm] (link) | tracking error after 0.5 s [mm] "
+        "| orientation [deg] | speed / limit | torque / limit | largest torque step [N·m] | self pairs touching "
+        "| collision |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['arm']} | {r['scene']} | {r['method']} | skipped: {r['skipped']} |||||||||")
+            continue
+        knob = f"{r['v_m']:.3g}" if r["v_m"] is not None else f"{r['gain']:.4g}"
+        ori = "" if r["max_orientation_error_deg"] is None else f"{r['max_orientation_error_deg']:.3f}"
+        lines.append(
+            f"| {r['arm']} | {r['scene']} | {r['label']} | {knob} | {r['initial_clearance_mm']:.1f}, "
+            f"{r['min_clearance_mm']:.1f} ({r['closest']['link']}) | {r['max_tracking_error_after_0_5s_mm']:.3f} | {ori} "
+            f"| {r['max_joint_speed_ratio']:.3f} | {r['max_torque_ratio']:.3f} | {r['max_torque_step_Nm']:.2f} "
+            f"| {r['self_collisions']} | {'yes' if r['collisions'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def figure(rows: list[dict[str, Any]], path: Path) -> None:
     """Least clearance and largest tracking error of every run, per arm and scene."""
     import matplotlib
@@ -320,6 +343,7 @@ def main(args: argparse.Namespace) -> int:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     figure(rows, out / "arms.png")
+    (out / "table.md").write_text(markdown(rows))
     for r in rows:
         if "skipped" in r:
             print(f"{r['arm']:6s} {r['scene']:9s} {r['method']:22s} skipped: {r['skipped']}")
