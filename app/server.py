@@ -191,9 +191,12 @@ class App:
         from app.sessions import FRAME_HZ
 
         period = 1.0 / FRAME_HZ
-        t_prev = time.perf_counter()
-        while not self._stop.wait(max(period - (time.perf_counter() - t_prev), 0.0)):
-            t_prev = time.perf_counter()
+        t_next = time.perf_counter()
+        # Ticks on a fixed schedule: a late wake-up (a loaded machine) is made up by the next
+        # wait, not added to every later tick; more than a tick behind, the schedule restarts.
+        while not self._stop.wait(max(t_next - time.perf_counter(), 0.0)):
+            now = time.perf_counter()
+            t_next = t_next + period if now - t_next < period else now + period
             sessions = self.sessions()
             listing = self._session_list(sessions) if self.per_client else None
             for s in sessions:

@@ -95,7 +95,13 @@ def machine() -> dict[str, Any]:
                 break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        "python": platform.python_version(),
+        "system": platform.system(),
+    }
 
 
 def _rtf_sampler(get_t: Any, stop: threading.Event, out: list[tuple[float, float]]) -> None:
@@ -149,8 +155,7 @@ def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "
             sampler = threading.Thread(
                 target=_rtf_sampler, args=(lambda: app.session.sim.latest.main.t, stop, samples), daemon=True
             )
-            poses0 = [page.evaluate("window.__poseChanges") for page in pages]
-            renders0 = [page.evaluate(RENDER_FRAME_JS) for page in pages]
+            probes0 = [_probe(page) for page in pages]
             frames0 = app.session.frames_sent
             counting.set()
             t0 = time.perf_counter()
@@ -159,11 +164,11 @@ def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "
                 pages[0].wait_for_timeout(100)
             counting.clear()
             wall = time.perf_counter() - t0
-            renders = [(page.evaluate(RENDER_FRAME_JS) - r0) / wall for page, r0 in zip(pages, renders0, strict=True)]
-            poses = [
-                (page.evaluate("window.__poseChanges") - p0) / wall for page, p0 in zip(pages, poses0, strict=True)
-            ]
             frames_sent = (app.session.frames_sent - frames0) / wall
+            probes = [_probe(page) for page in pages]
+            spans = [b[0] - a[0] for a, b in zip(probes0, probes, strict=True)]
+            poses = [(b[1] - a[1]) / w for a, b, w in zip(probes0, probes, spans, strict=True)]
+            renders = [(b[2] - a[2]) / w for a, b, w in zip(probes0, probes, spans, strict=True)]
             stop.set()
             sampler.join()
             browser.close()
@@ -183,6 +188,12 @@ def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "
         "server_pose_frames_per_s": round(frames_sent, 1),
         "server_rtf": round(rtf, 3),
     }
+
+
+def _probe(page: Any) -> tuple[float, int, int]:
+    """(wall time, pose changes drawn, frames rendered) of one page, read at once."""
+    changes, frames = page.evaluate(f"[window.__poseChanges, {RENDER_FRAME_JS}]")
+    return time.perf_counter(), int(changes), int(frames)
 
 
 def _spread(values: list[float], digits: int) -> dict[str, float]:
