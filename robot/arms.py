@@ -445,6 +445,11 @@ def load_spec(spec: ArmSpec, geometry: Geometry = "fitted") -> RobotModel:
     steps = [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(2, model.njoints)]
     locked = {full.names[j]: float(q_full[j - 1]) for j in lock_ids}
     capsules = collision.geometry_model()
+    drawn = cache.with_suffix(".urdf")  # written once per cache key, like the fit
+
+    def mesh_file(name: str) -> Path | None:
+        return _mesh_file(name, spec.urdf, spec.package_dirs)
+
     return RobotModel(
         model=model,
         collision_model=capsules,
@@ -460,9 +465,7 @@ def load_spec(spec: ArmSpec, geometry: Geometry = "fitted") -> RobotModel:
         active_joints=tuple(j - 1 for j in free),
         geometry=geometry,
         tool="flange",
-        urdf_path=lwa4_model.drawn_urdf(
-            root, lambda n: _mesh_file(n, spec.urdf, spec.package_dirs), locked, cache.with_suffix(".urdf")
-        ),
+        urdf_path=drawn if drawn.is_file() else lwa4_model.drawn_urdf(root, mesh_file, locked, drawn),
         arm=spec.name,
     )
 
