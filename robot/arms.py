@@ -55,7 +55,7 @@ SELF_GAP = 2
 """Least number of joints between two primitives for them to form a self pair."""
 SELF_CLEARANCE = 0.01
 """Least distance at q0 for a candidate self pair to be kept [m]."""
-FIT_VERSION = 1
+FIT_VERSION = 2
 """Bumped whenever the fit's rule changes (part of the cache key)."""
 REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
@@ -306,7 +306,9 @@ def _check_joints(model: pin.Model, chain: Sequence[int], spec: ArmSpec) -> None
 
 # --------------------------------------------------------------------------- meshes and fit
 def _cache_key(spec: ArmSpec, geometry: Geometry, root: ET.Element) -> str:
-    h = hashlib.sha256(f"{FIT_VERSION} {geometry} {fit.SPLIT_FRACTIONS} {fit.SPLIT_GAIN} {fit.MAX_PRIMITIVES}".encode())
+    h = hashlib.sha256(
+        f"{FIT_VERSION} {geometry} {fit.SPLIT_FRACTIONS} {fit.SPLIT_GAIN} {fit.MAX_PRIMITIVES} {fit.QUICK_STEPS}".encode()
+    )
     h.update(spec.urdf.read_bytes())
     for mesh in root.findall("link/visual/geometry/mesh"):
         path = _mesh_file(mesh.attrib.get("filename", ""), spec.urdf, spec.package_dirs)

@@ -423,6 +423,30 @@ def fit_points(link: str, part: str, points: FloatArray) -> FittedPrimitive:
     return best
 
 
+QUICK_STEPS = 40
+"""Grid points along a piece's extent of the quick volume estimate that ranks the cuts."""
+
+
+def quick_volume(points: FloatArray) -> float:
+    """Estimated least covering-capsule volume of ``points`` [m^3]: the search of
+    :func:`fit_on_axis` on a coarse grid (``QUICK_STEPS`` points) without refinement, over the
+    principal axes; it ranks the cuts of :func:`fit_mesh` (the kept cut is then fitted in full)."""
+    best = math.inf
+    for point, axis in _pca_axes(points):
+        rel = points - point
+        t = rel @ axis
+        rho = np.sqrt(np.maximum((rel * rel).sum(axis=1) - t * t, 0.0))
+        keep = _hull_indices(t, rho)
+        tk, rho2 = t[keep], rho[keep] ** 2
+        grid = np.linspace(float(t.min()), float(t.max()), QUICK_STEPS)
+        s0, s1 = grid[:, None, None], grid[None, :, None]  # every (s0, s1) pair at once
+        out = np.maximum(s0 - tk, 0.0) + np.maximum(tk - s1, 0.0)
+        r = np.sqrt((rho2 + out**2).max(axis=2))
+        vol = np.where(grid[None, :] >= grid[:, None], _volumes(r, grid[None, :] - grid[:, None]), np.inf)
+        best = min(best, float(vol.min()))
+    return best
+
+
 def _pieces(vertices: FloatArray, triangles: npt.NDArray[np.intp], axis: FloatArray, cut: float) -> list[FloatArray]:
     """The vertices of the triangles whose centroid lies below / above ``cut`` along ``axis``:
     every triangle falls wholly in one piece, so covering the pieces' vertices with convex
@@ -439,9 +463,10 @@ def fit_mesh(
 
     One capsule first (:func:`fit_points`); then, while fewer than ``max_primitives``, the
     largest primitive's triangles are cut in two at each of ``SPLIT_FRACTIONS`` along each
-    principal axis of its vertices, and the cut with the least total volume is kept if it
-    saves at least ``SPLIT_GAIN`` of the volume. Each triangle lies wholly in one piece, so
-    the primitives cover every triangle exactly (up to the rounding of :func:`fit_on_axis`).
+    principal axis of its vertices; the cut with the least total :func:`quick_volume` is
+    fitted in full and kept if it saves at least ``SPLIT_GAIN`` of the volume. Each triangle
+    lies wholly in one piece, so the primitives cover every triangle exactly (up to the
+    rounding of :func:`fit_on_axis`).
     Parts are named ``hull``, ``hull.0``, ``hull.1``, ...
     """
     pieces: list[tuple[FloatArray, npt.NDArray[np.intp]]] = [(vertices, triangles)]
@@ -451,24 +476,26 @@ def fit_mesh(
         verts, tris = pieces[k]
         if len(tris) < 2:
             break
-        best: tuple[float, list[FittedPrimitive], list[tuple[FloatArray, npt.NDArray[np.intp]]]] | None = None
+        best: tuple[float, FloatArray, float, list[tuple[FloatArray, npt.NDArray[np.intp]]]] | None = None
         used = verts[np.unique(tris)]
+        centroids = verts[tris].mean(axis=1)
         for _, axis in _pca_axes(used):
-            t = used @ axis
+            t, t_c = used @ axis, centroids @ axis
             for f in SPLIT_FRACTIONS:
                 cut = float(t.min() + f * (t.max() - t.min()))
-                side = (verts[tris].mean(axis=1) @ axis) < cut
+                side = t_c < cut
                 if side.all() or not side.any():
                     continue
-                parts = [(verts, tris[side]), (verts, tris[~side])]
-                fitted = [fit_points(link, "hull", v) for v in _pieces(verts, tris, axis, cut)]
-                volume = sum(p.volume for p in fitted)
+                volume = sum(quick_volume(verts[np.unique(tris[m])]) for m in (side, ~side))
                 if best is None or volume < best[0]:
-                    best = (volume, fitted, parts)
-        if best is None or best[0] > (1.0 - SPLIT_GAIN) * prims[k].volume:
+                    best = (volume, axis, cut, [(verts, tris[side]), (verts, tris[~side])])
+        if best is None:
             break
-        prims[k : k + 1] = best[1]
-        pieces[k : k + 1] = best[2]
+        fitted = [fit_points(link, "hull", v) for v in _pieces(verts, tris, best[1], best[2])]
+        if sum(p.volume for p in fitted) > (1.0 - SPLIT_GAIN) * prims[k].volume:
+            break
+        prims[k : k + 1] = fitted
+        pieces[k : k + 1] = best[3]
     if len(prims) == 1:
         return (prims[0],)
     return tuple(
