@@ -44,7 +44,10 @@ def config_of(ns: argparse.Namespace) -> tuple[StudyConfig, tuple[methods.StudyM
         InvalidParameter: a count, seed, family, method name, duration, worker count or timeout out of range.
     """
     quick = bool(ns.quick)
-    n = study_args.QUICK_SCENES if quick and ns.scenes is None else ns.scenes or study_args.DEFAULT_SCENES
+    if ns.scenes is not None:
+        n = ns.scenes
+    else:
+        n = study_args.QUICK_SCENES if quick else study_args.DEFAULT_SCENES
     families = tuple(ns.families) if ns.families else scenes.FAMILIES
     for f in families:
         scenes.check_family(f)
