@@ -11,8 +11,12 @@ and meanwhile the server's real-time factor (simulated seconds per wall second).
 ``python -m app.server_bench --capacity`` measures how many per-client sessions run at real
 time together: a server in ``--sessions per-client`` mode, light websocket clients (they
 read every message like a browser but render nothing) added one at a time; each added
-session must keep every session's real-time factor at :data:`REALTIME` or more. The largest
-such count is the machine's capacity (the default of ``--max-sessions`` comes from it).
+session must keep every session's real-time factor at :data:`REALTIME` or more and its pose
+frames at :data:`MIN_POSE_FPS` or more over a window
+(looked at twice when the first falls short: other processes share the machine). The largest
+count reached with every smaller count at real time too is the capacity (the default of
+``--max-sessions`` comes from it). Each row also gives the process's CPU use [cores] and the
+machine's load average.
 
 Both print a JSON report (``--json PATH`` also writes it); docs/PERFORMANCE.md quotes them.
 """
@@ -48,6 +52,8 @@ POSE_NODE = "/arm/visual/link_1/link_2"
 """The frame of the arm's second link (turned by joint 1): its orientation updates are counted."""
 REALTIME = 0.97
 """Real-time factor a session must keep to count as running at real time."""
+MIN_POSE_FPS = 27.0
+"""Pose frames per second the server must keep sending each session's tab."""
 POSE_PROBE_JS = """([name]) => {
   window.__poseChanges = 0;
   let last = null;
@@ -243,6 +249,28 @@ def _light_client(url: str, stop: threading.Event) -> threading.Thread:
     return t
 
 
+def _keeps_up(row: dict[str, Any]) -> bool:
+    return bool(row["min_rtf"] >= REALTIME and row["min_pose_frames_per_s"] >= MIN_POSE_FPS)
+
+
+def _window(sessions: list[Any], seconds: float) -> dict[str, Any]:
+    """Every session's real-time factor over one window, and the process's CPU use meanwhile."""
+    t0 = [(s, s.sim.latest.main.t, s.frames_sent) for s in sessions]
+    w0, c0 = time.perf_counter(), time.process_time()
+    time.sleep(seconds)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    rtfs = [(s.sim.latest.main.t - t) / wall for s, t, _ in t0]
+    frames = [(s.frames_sent - f) / wall for s, _, f in t0]
+    return {
+        "sessions": len(sessions),
+        "min_rtf": round(min(rtfs), 3),
+        "mean_rtf": round(statistics.fmean(rtfs), 3),
+        "min_pose_frames_per_s": round(min(frames), 1),
+        "process_cores": round(cpu / wall, 2),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+
+
 def capacity(max_sessions: int = 12, seconds: float = 4.0, warmup: float = 2.0) -> dict[str, Any]:
     """Per-client sessions at real time together, added one light client at a time.
 
@@ -271,21 +299,15 @@ def capacity(max_sessions: int = 12, seconds: float = 4.0, warmup: float = 2.0) 
                 time.sleep(0.05)
             time.sleep(warmup)
             sessions = app.sessions()
-            t0 = [(s, s.sim.latest.main.t) for s in sessions]
-            w0 = time.perf_counter()
-            time.sleep(seconds)
-            wall = time.perf_counter() - w0
-            rtfs = [(s.sim.latest.main.t - t) / wall for s, t in t0]
-            row = {
-                "sessions": len(sessions),
-                "min_rtf": round(min(rtfs), 3),
-                "mean_rtf": round(statistics.fmean(rtfs), 3),
-            }
+            row = _window(sessions, seconds)
+            if not _keeps_up(row):  # other processes share the machine: a second look
+                row = max(row, _window(sessions, seconds), key=lambda r: (_keeps_up(r), r["min_rtf"]))
             rows.append(row)
             print(json.dumps(row), flush=True)
-            if min(rtfs) < REALTIME:
-                break
-            best = len(sessions)
+            if _keeps_up(row) and best == len(sessions) - 1:
+                best = len(sessions)
+            if row["min_rtf"] < REALTIME - 0.1 or row["min_pose_frames_per_s"] < MIN_POSE_FPS - 5:
+                break  # well below: more sessions only fall further
     finally:
         stop.set()
         for r in readers:
