@@ -447,14 +447,6 @@ def quick_volume(points: FloatArray) -> float:
     return best
 
 
-def _pieces(vertices: FloatArray, triangles: npt.NDArray[np.intp], axis: FloatArray, cut: float) -> list[FloatArray]:
-    """The vertices of the triangles whose centroid lies below / above ``cut`` along ``axis``:
-    every triangle falls wholly in one piece, so covering the pieces' vertices with convex
-    primitives covers every triangle."""
-    side = (vertices[triangles].mean(axis=1) @ axis) < cut
-    return [vertices[np.unique(triangles[mask])] for mask in (side, ~side) if mask.any()]
-
-
 def fit_mesh(
     link: str, vertices: FloatArray, triangles: npt.NDArray[np.intp], max_primitives: int = MAX_PRIMITIVES
 ) -> tuple[FittedPrimitive, ...]:
@@ -476,7 +468,8 @@ def fit_mesh(
         verts, tris = pieces[k]
         if len(tris) < 2:
             break
-        best: tuple[float, FloatArray, float, list[tuple[FloatArray, npt.NDArray[np.intp]]]] | None = None
+        # (total quick volume, the two pieces: each triangle whose centroid is below / above the cut)
+        best: tuple[float, list[tuple[FloatArray, npt.NDArray[np.intp]]]] | None = None
         used = verts[np.unique(tris)]
         centroids = verts[tris].mean(axis=1)
         for _, axis in _pca_axes(used):
@@ -488,14 +481,14 @@ def fit_mesh(
                     continue
                 volume = sum(quick_volume(verts[np.unique(tris[m])]) for m in (side, ~side))
                 if best is None or volume < best[0]:
-                    best = (volume, axis, cut, [(verts, tris[side]), (verts, tris[~side])])
+                    best = (volume, [(verts, tris[side]), (verts, tris[~side])])
         if best is None:
             break
-        fitted = [fit_points(link, "hull", v) for v in _pieces(verts, tris, best[1], best[2])]
+        fitted = [fit_points(link, "hull", v[np.unique(t)]) for v, t in best[1]]
         if sum(p.volume for p in fitted) > (1.0 - SPLIT_GAIN) * prims[k].volume:
             break
         prims[k : k + 1] = fitted
-        pieces[k : k + 1] = best[3]
+        pieces[k : k + 1] = best[1]
     if len(prims) == 1:
         return (prims[0],)
     return tuple(
