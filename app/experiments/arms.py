@@ -240,7 +240,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     ]
     for r in rows:
         if "skipped" in r:
-            lines.append(f"| {r['arm']} | {r['scene']} | {r['method']} | skipped: {r['skipped']} |||||||||")
+            lines.append(
+                f"| {r['arm']} | {r['scene']} | {r['method']} | not run: no gain to match (summary.json) |||||||||"
+            )
             continue
         knob = f"{r['v_m']:.3g}" if r["v_m"] is not None else f"{r['gain']:.4g}"
         ori = "" if r["max_orientation_error_deg"] is None else f"{r['max_orientation_error_deg']:.3f}"
