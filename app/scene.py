@@ -20,6 +20,7 @@ import pinocchio as pin
 import trimesh
 import viser
 import yourdfpy
+from viser import transforms as tf
 from viser.extras import ViserUrdf
 
 from app.core.scenes import Obstacle, Prop
@@ -116,6 +117,53 @@ def _matte(urdf: yourdfpy.URDF) -> None:
         )
 
 
+def quat_mul_wxyz(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton product of two quaternions ``(w, x, y, z)``."""
+    wa, va, wb, vb = a[0], a[1:], b[0], b[1:]
+    return np.concatenate([[wa * wb - va @ vb], wa * vb + wb * va + np.cross(va, vb)])
+
+
+class JointPoses:
+    """The drawn arm's joint frames from ``q`` in closed form.
+
+    viser's ``ViserUrdf.update_cfg`` walks yourdfpy's scene graph for every joint, fixed ones
+    included, and resends each frame's rotation and position: about 3 ms a frame for the
+    LWA4, the largest share of a session's scene update. A revolute joint's frame only turns:
+    its rotation is the joint origin's times the rotation by ``q_i`` about the joint axis, its
+    position the origin's, fixed. So only the rotations of the moving joints are sent.
+    ``supported`` is False (and ``update_cfg`` is used) for a URDF with other joint types or
+    mimic joints.
+
+    Args:
+        urdf: The drawn arm (its joint frames as created by viser).
+    """
+
+    def __init__(self, urdf: ViserUrdf) -> None:
+        model = urdf._urdf
+        names = list(model.actuated_joint_names)
+        urdf.update_cfg(np.zeros(len(names)))  # every frame's position (and fixed rotation) once
+        self.moving: list[tuple[viser.SceneNodeHandle, FloatArray, FloatArray, int]] = []
+        self.supported = True
+        for joint, frame in zip(urdf._joint_map_values, urdf._joint_frames, strict=True):
+            if joint.type == "fixed":
+                continue
+            if joint.type not in ("revolute", "continuous") or joint.mimic is not None or joint.name not in names:
+                self.supported = False
+                return
+            origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+            axis = np.asarray(joint.axis, dtype=float)
+            w0 = tf.SO3.from_matrix(origin[:3, :3]).wxyz
+            self.moving.append(
+                (frame, np.asarray(w0, dtype=float), axis / np.linalg.norm(axis), names.index(joint.name))
+            )
+
+    def update(self, q: FloatArray) -> None:
+        """Send the moving joints' rotations for configuration ``q`` [rad] (URDF joint order)."""
+        for frame, w0, axis, i in self.moving:
+            half = 0.5 * float(q[i])
+            frame.wxyz = quat_mul_wxyz(w0, np.concatenate([[np.cos(half)], np.sin(half) * axis]))
+
+
 class _Arm:
     """One drawn arm: the URDF meshes and its collision primitives (capsules and spheres)."""
 
@@ -128,6 +176,7 @@ class _Arm:
             _matte(urdf)
         self.root = server.scene.add_frame(root, show_axes=False)
         self.urdf = ViserUrdf(server, urdf, root_node_name=root, mesh_color_override=GHOST_RGBA if ghost else None)
+        self.poses = JointPoses(self.urdf)
         self.robot = robot
         self.data = robot.model.createData()  # this thread's own pin.Data
         self.capsules = []
@@ -148,7 +197,10 @@ class _Arm:
             )
 
     def update(self, q: FloatArray, show_capsules: bool) -> None:
-        self.urdf.update_cfg(q)
+        if self.poses.supported:
+            self.poses.update(q)
+        else:
+            self.urdf.update_cfg(q)
         if show_capsules:
             pin.forwardKinematics(self.robot.model, self.data, q)
             a, b = segment_endpoints(self.data, self.robot)

@@ -146,7 +146,38 @@ def test_a_client_receives_under_the_budget_at_steady_state(robot: Any, tmp_path
         ws.close()
         reader.join(5)
     finally:
-        assert app.close(timeout=1.0)
+        assert app.close(timeout=3.0)  # (the 1 s bound is tests/test_server.py's)
     assert rate < BUDGET_BYTES_S, f"{rate:.0f} B/s per client"
     assert rate > 0.3 * plot_bytes(26) * PLOT_HZ  # the plots did arrive (26 arrays in the page's four charts)
     assert poses >= 27.0, f"{poses:.1f} pose frames/s"
+
+
+@pytest.mark.parametrize("tool", ["flange", "spoon"])
+def test_joint_poses_match_the_urdf_forward_kinematics(tool: str) -> None:
+    """The closed-form joint rotations equal yourdfpy's parent-to-child transforms."""
+    import yourdfpy
+    from viser import transforms as tf
+    from viser.extras import ViserUrdf
+
+    from app.scene import JointPoses
+    from robot import model as robot_model
+
+    rob = robot_model.load(geometry="fitted", tool=tool)
+    urdf = yourdfpy.URDF.load(str(rob.urdf_path), mesh_dir=str(Path(rob.urdf_path).parent))
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        view = ViserUrdf(server, urdf, root_node_name="/arm")
+        poses = JointPoses(view)
+        assert poses.supported and len(poses.moving) == rob.nv
+        rng = np.random.default_rng(3)
+        for _ in range(5):
+            q = rng.uniform(-2.5, 2.5, rob.nv)
+            poses.update(q)
+            urdf.update_cfg(q)
+            for joint, frame in zip(view._joint_map_values, view._joint_frames, strict=True):
+                T = urdf.get_transform(joint.child, joint.parent)
+                R_sent = tf.SO3(np.asarray(frame.wxyz)).as_matrix()
+                assert_allclose(R_sent, T[:3, :3], atol=1e-9)
+                assert_allclose(frame.position, T[:3, 3], atol=1e-12)  # fixed by the origin
+    finally:
+        server.stop()
