@@ -52,8 +52,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("lwa4_avoid.server")
 
 FULL_MESSAGE = (
-    "**This server is full.** It runs {n} simulations at once, one per open tab, and all are in "
-    "use. Close another tab or try again in a minute; this tab stays empty meanwhile."
+    "**This server is full.** It runs at most {n} simulations at once, one per open tab, and all "
+    "are in use. Close another tab of this page, or reload this one in a minute."
 )
 """What a tab over ``--max-sessions`` reads in the page."""
 

@@ -59,9 +59,11 @@ def test_recordings_decode_with_both_arms_animated(site: tuple[Path, list[dict[s
         names = {m[1].get("name") for m in rec["messages"]}
         assert ARM_NODE in names and ARM_NODE.replace("/arm/", "/ghost/") in names
         # Every frame turns the main arm's second link; times ascend, one frame apart.
+        # (the scene's initial state may hold one at t = 0 too).
         times = [t for t, m in rec["messages"] if m["type"] == "SetOrientationMessage" and m["name"] == ARM_NODE]
-        assert len(times) == n_frames
-        assert np.allclose(np.diff(times), 1.0 / FPS, atol=1e-9)
+        frames = sorted(set(times))
+        assert len(frames) == n_frames and len(times) <= n_frames + 1
+        assert np.allclose(np.diff(frames), 1.0 / FPS, atol=1e-9)
     assert (out / "viewer" / "index.html").read_bytes()[:15] == b"<!doctype html>"
 
 
