@@ -400,6 +400,7 @@ def format_table(rows: list[dict[str, float | int | str]]) -> str:
             f"{r['step_us_p90']:>8.1f}  {r['floor_us_median']:>7.1f}  {r['ratio']:>5.2f}  "
             f"{r['coal_distances_us_median']:>7.1f}  {r['realtime_factor']:>8.1f}"
             + (f"   ({r['diverged_resets']} resets)" if r["diverged_resets"] else "")
+            + (f"   (QP solve {r['qp_solve_us_median']:.1f} us, {r['qp_share']:.0%})" if "qp_share" in r else "")
         )
     return "\n".join(lines)
 

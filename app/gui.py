@@ -49,6 +49,10 @@ SLIDERS: dict[str, tuple[str, float, str]] = {
     "kn": ("K_N [1/s]", 1.0, "Null-space velocity gain of Eq. (13)."),
     "damping": ("damping [m]", 0.005, "Largest damping of the pseudo-inverse, reached at a singularity."),
     "task_speed": ("task speed [m/s]", 0.01, "Cruise speed of the line tasks."),
+    "cbf_k1": ("barrier k1 [1/s]", 1.0, "cbf-qp: damping of d_dd + k1 d_dot + k2 (d - d_safe) >= 0."),
+    "cbf_k2": ("barrier k2 [1/s²]", 1.0, "cbf-qp: stiffness of the barrier (k1 = 2 sqrt(k2): critically damped)."),
+    "d_safe": ("d_safe [m]", 0.005, "cbf-qp: the clearance the QP keeps to every obstacle."),
+    "cbf_influence": ("barrier influence [m]", 0.01, "cbf-qp: pairs closer than this enter the QP."),
 }
 
 OBSTACLE_SLIDERS: dict[str, Param] = {
@@ -125,6 +129,9 @@ class Panel:
             )
             self._on_choice(self.compare, "compare")
             self._slider("match_distance", settings)
+        with gui.add_folder("Barrier QP (cbf-qp)", expand_by_default=False):
+            for name in ("d_safe", "cbf_k1", "cbf_k2", "cbf_influence"):
+                self._slider(name, settings)
         with gui.add_folder("Controller"):
             for name in ("kp", "kv", "kn", "damping"):
                 self._slider(name, settings)
@@ -315,6 +322,12 @@ class Panel:
             flags.append(f"the arm's limits scale the task down (×{m.task_scale:.2f}): tracking suffers")
         if m.self_collisions:
             flags.append(f"self-collisions so far: {m.self_collisions}")
+        if m.qp_status != "off":  # the barrier QP: its rows in range, and whether it had to relax them
+            lines.append(f"barrier QP · {m.qp_rows} barrier row(s) in range · {m.qp_status}")
+            if m.qp_status == "slack":
+                flags.append(f"no command meets every barrier within the limits: relaxed by {m.qp_slack:.3g} m/s²")
+            elif m.qp_status == "failed":
+                flags.append("the QP solver did not converge this step: the unfiltered command, clipped, was used")
         if pub.settings.limit_avoidance == "on":  # information, not a warning: the limits at work
             lines.append(
                 f"limits on · {m.saturated_joints} joint(s) at the edge of their acceleration box"

@@ -38,7 +38,10 @@ class BarrierFilter:
         n_prim, n_obs, n_self: Primitives, obstacles and self pairs (fix the QP's rows).
 
     Attributes:
-        H, g, C, l, u: The last QP: ``min 1/2 x^T H x + g^T x`` s.t. ``l <= C x <= u``, ``x = (qdd, sigma)``.
+        H, g, C, l, u: The last QP: ``min 1/2 x^T H x + g^T x`` s.t. ``l <= C x <= u`` over the
+            first ``rows`` rows, ``x = (qdd, s)``, ``s = w sigma``.
+        rows: Rows of the last QP: the barriers of the pairs in range, the joint box, the torque
+            rows, the slack's sign (a solver per row count, each warm-started from its last use).
         solve_s: Wall time of the last ``update`` + ``solve`` [s] (the QP's share of a step).
         cold_solves: Solves started from scratch (the first, warm starts that got stuck, relaxed ones).
         relaxed_solves: Steps whose hard-barrier QP had no solution (solved with the slack).
@@ -46,31 +49,43 @@ class BarrierFilter:
 
     def __init__(self, nv: int, n_prim: int, n_obs: int, n_self: int) -> None:
         n, n_in = K.rows_of(n_prim, n_obs, n_self, nv)
+        self.nv = nv
         self.H = np.zeros((n, n), order="F")
         self.g = np.zeros(n)
-        self.C = np.zeros((n_in, n), order="F")
+        self.C = np.zeros((n_in, n))
         self.l = np.zeros(n_in)
         self.u = np.zeros(n_in)
+        self.rows = 2 * nv + 1
         self.solve_s = 0.0
         self.cold_solves = 0
         self.relaxed_solves = 0
-        self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in)
-        settings = self._qp.settings
-        settings.eps_abs = EPS_ABS
-        settings.eps_rel = 0.0
-        settings.max_iter = MAX_ITER
-        settings.verbose = False
-        settings.check_duality_gap = True  # complementarity too, not only the primal and dual residuals
-        settings.eps_duality_gap_abs = EPS_GAP
-        settings.eps_duality_gap_rel = 0.0
-        settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._solvers: dict[int, proxsuite.proxqp.dense.QP] = {}
+        self._qp = self._solver(self.rows)
         self._started = False
+
+    def _solver(self, rows: int) -> proxsuite.proxqp.dense.QP:
+        """The solver for a QP of ``rows`` rows (one per size, each warm-started from its last use)."""
+        qp = self._solvers.get(rows)
+        if qp is None:
+            B = proxsuite.proxqp.dense
+            qp = B.QP(self.nv + 1, 0, rows, False, B.HessianType.Dense, B.DenseBackend.PrimalDualLDLT)
+            settings = qp.settings
+            settings.eps_abs = EPS_ABS
+            settings.eps_rel = 0.0
+            settings.max_iter = MAX_ITER
+            settings.verbose = False
+            settings.check_duality_gap = True  # complementarity too, not only the primal and dual residuals
+            settings.eps_duality_gap_abs = EPS_GAP
+            settings.eps_duality_gap_rel = 0.0
+            settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._solvers[rows] = qp
+        return qp
 
     def _cold(self) -> None:
         """Solve the current QP from scratch (no warm start)."""
-        qp = self._qp
+        qp, n = self._qp, self.rows
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-        qp.init(self.H, self.g, None, None, self.C, self.l, self.u)
+        qp.init(self.H, self.g, None, None, self.C[:n], self.l[:n], self.u[:n])
         qp.solve()
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self.cold_solves += 1
@@ -98,22 +113,24 @@ class BarrierFilter:
         QP has no solution are the barriers relaxed through the penalised slack. A warm start
         that stops short (the active set jumped) is redone from scratch before giving up.
         """
-        K.qp_assemble(
+        active = K.qp_assemble(
             ptrs, prm, geo, pair_index, obstacles, motion, limits, state, out, self.H, self.g, self.C, self.l, self.u
         )
         t0 = time.perf_counter()
-        qp = self._qp
-        self.u[-1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
+        self.rows = n = int(active) + 2 * self.nv + 1
+        warm = self._started and n in self._solvers
+        qp = self._qp = self._solver(n)
+        self.u[n - 1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
         status = None
-        if self._started:
-            qp.update(H=self.H, g=self.g, C=self.C, l=self.l, u=self.u)
+        if warm:
+            qp.update(H=self.H, g=self.g, C=self.C[:n], l=self.l[:n], u=self.u[:n])
             qp.solve()
             status = qp.results.info.status
         if status is None or status == _MAX_ITER:
             self._cold()
             status = qp.results.info.status
         if status != _SOLVED:  # stage 2: no command meets every barrier within the limits
-            self.u[-1] = np.inf
+            self.u[n - 1] = np.inf
             self._cold()
             self.relaxed_solves += 1
         self._started = True

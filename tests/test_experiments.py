@@ -28,7 +28,7 @@ from robot.objectives import EscapeVelocity, ReferencedEscapeVelocity
 from robot.trajectory import Line
 
 ROLES = ("base", "upper_arm", "forearm", "tool")
-METHOD_NAMES = {"escape-velocity", "reciprocal", "min-distance", "squared-distance"}
+METHOD_NAMES = {"escape-velocity", "reciprocal", "min-distance", "squared-distance", "cbf-qp"}
 FITTED_GROUPS = ("base_link", "base", "link_2", "upper_arm", "link_4", "forearm", "link_6", "tool")
 """Link groups of the geometry fitted to the drawn arm (``robot.model.load(geometry="fitted")``)."""
 LIMIT_FIELDS = {
@@ -123,8 +123,11 @@ def test_planar_methods_start_at_equal_null_space_speed(planar: tuple[dict[str, 
     assert target == pytest.approx(0.859743, abs=1e-6)  # rad/s, v_m = 20 m/s, lambda = 1 m
     assert {r["method"] for r in summary["runs"]} == METHOD_NAMES
     for r in summary["runs"]:
-        assert r["initial_null_space_speed"] == pytest.approx(target, abs=1e-6)
         e_N0 = float(read_csv(out / "csv" / f"{r['label']}.csv")[0]["e_N_rad_s"])
+        if r["method"] == "cbf-qp":  # no obstacle term in g: at rest the null space has nothing to do
+            assert r["initial_null_space_speed"] == 0.0 and e_N0 == 0.0
+            continue
+        assert r["initial_null_space_speed"] == pytest.approx(target, abs=1e-6)
         assert e_N0 == pytest.approx(target, rel=1e-5)  # the CSV's first sample is the same step
 
 
@@ -338,7 +341,9 @@ def test_planar_summary_reads_the_model_and_the_hold(planar: tuple[dict[str, Any
     assert params["locked_q_deg"] == pytest.approx(np.rad2deg(robot.locked_q[[0, 2, 4, 6]]), abs=1e-9)
     assert params["q0_deg"] == pytest.approx([0.0, -25.0, 0.0, -35.0, 0.0, -10.0, 0.0], abs=1e-9)
     assert params["duration"] == 3.0  # --duration 3
-    assert params["gains"] == {r["method"]: r["gain"] for r in summary["runs"] if r["method"] != "escape-velocity"}
+    assert params["gains"] == {
+        r["method"]: r["gain"] for r in summary["runs"] if r["method"] not in ("escape-velocity", "cbf-qp")
+    }
     for r in summary["runs"]:
         assert r["trajectory"]["kind"] == "hold" and r["speed"] == 0.0 and r["line_peak_speed"] is None
         assert set(r["q_range_deg"]) == {"q2", "q4", "q6"}  # only the free joints move

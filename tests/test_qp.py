@@ -211,17 +211,18 @@ def test_the_qp_solution_satisfies_its_kkt_conditions(robot: robot_model.RobotMo
         assert f is not None
         res = f.results
         x, z = np.array(res.x), np.array(res.z)
-        Cx = f.C @ x
+        C, lo, up = f.C[: f.rows], f.l[: f.rows], f.u[: f.rows]
+        Cx = C @ x
         tol = 1e-7
-        assert np.abs(f.H @ x + f.g + f.C.T @ z).max() <= tol * max(1.0, np.abs(f.g).max())
-        assert (Cx >= f.l - tol).all() and (Cx <= f.u + tol).all()
+        assert np.abs(f.H @ x + f.g + C.T @ z).max() <= tol * max(1.0, np.abs(f.g).max())
+        assert (Cx >= lo - tol).all() and (Cx <= up + tol).all()
         lower, upper = z < -tol, z > tol  # proxsuite's sign: z < 0 on an active lower bound
         assert not (lower & upper).any()
         # complementary slackness: a multiplier only where its bound holds with equality (the gap
         # within the primal tolerance where the multiplier is large, the product small elsewhere)
-        for side, gap in ((lower, Cx - f.l), (upper, f.u - Cx)):
+        for side, gap in ((lower, Cx - lo), (upper, up - Cx)):
             assert (np.abs(gap[side]) <= 1e-7 * np.maximum(1.0, 1.0 / np.abs(z[side]))).all()
-        n_bar = f.C.shape[0] - 2 * robot.nv - 1
+        n_bar = f.rows - 2 * robot.nv - 1
         active_steps += bool(lower[:n_bar].any())
     assert active_steps > 50
 

@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from app.experiments.barrier import barrier_qp
 from app.experiments.feeding import feeding
 from app.experiments.length_scale import sweep_lambda
 from app.experiments.moving import moving_obstacle
@@ -46,6 +47,7 @@ RUNNERS: dict[str, Callable[[Options], Experiment]] = {
     "sweep-lambda": sweep_lambda,
     "moving-obstacle": moving_obstacle,
     "feeding": feeding,
+    "barrier-qp": barrier_qp,
 }
 """The function of each experiment."""
 

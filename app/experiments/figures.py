@@ -317,3 +317,7 @@ def draw(name: str, results: Sequence[RunResult], tables: dict[str, Any], out: P
         from app.experiments.feeding_figures import draw_feeding
 
         draw_feeding(results, out)
+    elif name == "barrier-qp":
+        from app.experiments.barrier_figures import draw_barrier
+
+        draw_barrier(results, tables, out)

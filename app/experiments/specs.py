@@ -153,16 +153,18 @@ PRESETS: dict[str, Preset] = {
     "sweep-lambda": Preset((EscapeVelocity.name,), (PAPER_V_M,), LAMBDAS, (PAPER_SPEED,)),
     "moving-obstacle": Preset(tuple(METHODS), (PAPER_V_M,), (PAPER_LAMBDA, 0.1), (PAPER_SPEED,)),
     "feeding": Preset(tuple(METHODS), (PAPER_V_M,), (PAPER_LAMBDA, 0.1), (FEEDING_SPEED,)),
+    "barrier-qp": Preset(("escape-velocity", "cbf-qp"), (PAPER_V_M,), (PAPER_LAMBDA,), (PAPER_SPEED,)),
 }
 """Every experiment's preset; its runs take these values where an option was not given
 (``feeding``: its escape-velocity runs are matched to the 6.2 run's initial null-space speed,
 the paper's v_m runs once beside them, :mod:`app.experiments.feeding`)."""
 EXPERIMENTS = tuple(PRESETS)
 """Every experiment of ``lwa4-avoid run``."""
-RUN_ALL = tuple(name for name in EXPERIMENTS if name != "feeding")
+RUN_ALL = tuple(name for name in EXPERIMENTS if name not in ("feeding", "barrier-qp"))
 """What ``run all`` runs, in order: the paper's section 6 and the moving obstacles, all under
 the reading the options give. ``feeding`` has its own reading (the arm's limits on, the fitted
-geometry with the spoon) and runs on its own."""
+geometry with the spoon) and runs on its own, as does ``barrier-qp`` (every scene again, the
+escape velocity beside the control-barrier QP)."""
 
 
 def single(flag: str, given: tuple[Any, ...] | None, preset: tuple[Any, ...]) -> Any:

@@ -106,8 +106,8 @@ SLACK_TOL = 1e-7
 
 
 def rows_of(n_prim: int, n_obs: int, n_self: int, nv: int) -> tuple[int, int]:
-    """``(variables, inequality rows)`` of the QP: qdd and the slack; every pair's barrier, the
-    joint box, the torque rows and the slack's sign."""
+    """``(variables, most inequality rows)`` of the QP: qdd and the slack; a barrier per pair (at
+    most), the joint box, the torque rows and the slack's sign."""
     return nv + 1, n_prim * n_obs + n_self + 2 * nv + 1
 
 
@@ -215,27 +215,18 @@ def _barrier_row(
     d: float, d_safe: float, k1: float, k2: float, w: float,
 ) -> bool:  # fmt: skip
     """Row ``Jrow qdd + s / w >= -drift - k1 d_dot - k2 (d - d_safe)`` (``d_dd = Jrow qdd + drift``);
-    a free row (returns False) when no joint's acceleration changes ``d`` (``|Jrow| < ROW_EPS``)."""
+    no row (returns False) when no joint's acceleration changes ``d`` (``|Jrow| < ROW_EPS``)."""
     nv = Jrow.shape[0]
     norm = 0.0
     for j in range(nv):
         C[row, j] = Jrow[j]
         norm += Jrow[j] * Jrow[j]
     if math.sqrt(norm) < ROW_EPS:
-        _free_row(C, lo, up, row)
         return False
     C[row, nv] = 1.0 / w
     lo[row] = -drift - k1 * d_dot - k2 * (d - d_safe)
     up[row] = np.inf
     return True
-
-
-@_jit
-def _free_row(C: FloatArray, lo: FloatArray, up: FloatArray, row: int) -> None:
-    for j in range(C.shape[1]):
-        C[row, j] = 0.0
-    lo[row] = -np.inf
-    up[row] = np.inf
 
 
 @_jit
@@ -261,10 +252,12 @@ def qp_assemble(
         obstacles: Obstacle centres and radii ``(n_obs, 4)`` [m].
         motion: Obstacle velocities and accelerations ``(n_obs, 6)`` [m/s, m/s^2].
         H, gq: Cost ``(nv + 1, nv + 1)``, ``(nv + 1,)``.
-        C, lo, up: Inequality rows ``(n_in, nv + 1)`` in :func:`rows_of` order, and their bounds.
+        C, lo, up: Inequality rows (room for ``n_in`` of :func:`rows_of`, ``nv + 1`` columns) and
+            their bounds: the barrier rows of the pairs in range first, then the joint box, the
+            torque rows and the slack's sign; the rows past those are left as they were.
 
     Returns:
-        The number of barrier rows in range (the others are free rows with infinite bounds).
+        The number of barrier rows written (the QP has that plus ``2 nv + 1`` rows).
     """
     nv = int(prm[P_NV])
     n_obs = motion.shape[0]
@@ -306,31 +299,25 @@ def qp_assemble(
     seg = np.empty((geo.shape[0], 6))
     primitive_segments(geo, ptrs, seg)
     row = 0
-    active = 0
     min_d, shortfall = np.inf, -np.inf
     for k in range(geo.shape[0]):
         nj = min(int(geo[k, G_NJ]), nv)
         rk = geo[k, G_RADIUS]
         for j in range(n_obs):
             d = pairs[k, j, PAIR_D]
-            if d >= reach or nj == 0:  # out of range, or a primitive no joint carries
-                _free_row(C, lo, up, row)
-            else:
+            if d < reach and nj > 0:  # in range, and on a primitive some joint carries
                 for r in range(3):
                     u[r] = pairs[k, j, PAIR_U + r]
                 d_dot, drift = obstacle_pair_terms(
                     J6, dJ6, nj, seg[k], rk, d, u, obstacles[j], motion[j], v, Jrow, work
                 )
                 if _barrier_row(C, lo, up, row, Jrow, d_dot, drift, d, d_safe, k1, k2, w):
-                    active += 1
+                    row += 1
                     min_d = min(min_d, d)
                     shortfall = max(shortfall, d_safe - d)
-            row += 1
     for s in range(pair_index.shape[0]):
         d = self_out[s, SELF_D]
-        if d >= self_reach:
-            _free_row(C, lo, up, row)
-        else:  # the two material points' relative motion (the sliding terms are left out here)
+        if d < self_reach:  # the two material points' relative motion (the sliding terms are left out here)
             ka, kb = int(pair_index[s, 0]), int(pair_index[s, 1])
             for r in range(3):
                 u[r] = self_out[s, SELF_U + r]
@@ -348,9 +335,9 @@ def qp_assemble(
                 Jrow[j] = u[0] * (Ja[0, j] - Jb[0, j]) + u[1] * (Ja[1, j] - Jb[1, j]) + u[2] * (Ja[2, j] - Jb[2, j])
             self_safe = SELF_D_SAFE_FRACTION * self_reach
             if _barrier_row(C, lo, up, row, Jrow, d_dot, drift, d, self_safe, k1, k2, w):
-                active += 1
+                row += 1
                 shortfall = max(shortfall, self_safe - d)
-        row += 1
+    active = row
     # joint box: position limits with braking and speed limits (robot.kernels.limits)
     box_lo, box_hi = np.empty(nv), np.empty(nv)
     acceleration_box(st[0], v, limits, prm[P_LIMIT_MARGIN], prm[P_A_MAX], prm[P_DT], box_lo, box_hi)
