@@ -8,6 +8,9 @@ from the page's own frames: :func:`pose_messages`), how often the arm's pose cha
 page's three.js scene and how many frames the page draws (both bound by software WebGL here),
 and meanwhile the server's real-time factor (simulated seconds per wall second).
 
+``python -m app.server_bench --light --clients 1 10`` measures the same traffic with light
+websocket clients (what the server sends when the tabs are on other machines).
+
 ``python -m app.server_bench --capacity`` measures how many per-client sessions run at real
 time together: a server in ``--sessions per-client`` mode, light websocket clients (they
 read every message like a browser but render nothing) added one at a time; each added
@@ -115,13 +118,20 @@ def _rtf_sampler(get_t: Any, stop: threading.Event, out: list[tuple[float, float
         out.append((time.perf_counter(), float(get_t())))
 
 
-def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "paper-6.2") -> dict[str, Any]:
+def browsers(
+    n_clients: int,
+    seconds: float,
+    warmup: float = 6.0,
+    scene: str = "paper-6.2",
+    viewport: tuple[int, int] = (1400, 900),
+) -> dict[str, Any]:
     """Open the page in ``n_clients`` headless Chromium tabs; per-tab traffic and the server's RTF.
 
     Args:
         n_clients: Tabs open at once.
         seconds: Measured window [s] (after ``warmup`` [s] for the scene and the first plots).
         scene: Preset scene served (on its loop task, so that the arm keeps moving).
+        viewport: Each tab's size [px] (software WebGL's cost grows with it).
     """
     from playwright.sync_api import sync_playwright
 
@@ -148,7 +158,7 @@ def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "
             browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
             pages = []
             for k in range(n_clients):
-                page = browser.new_page(viewport={"width": 1400, "height": 900})
+                page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
                 page.on("websocket", counter(k))
                 page.goto(url)
                 pages.append(page)
@@ -185,6 +195,7 @@ def browsers(n_clients: int, seconds: float, warmup: float = 6.0, scene: str = "
     frames_s = [c["frames"] / wall for c in counts]
     return {
         "clients": n_clients,
+        "viewport": f"{viewport[0]}x{viewport[1]}",
         "seconds": round(wall, 2),
         "bytes_per_s": _spread(bytes_s, 0),
         "frames_per_s": _spread(frames_s, 1),
@@ -210,8 +221,12 @@ def _spread(values: list[float], digits: int) -> dict[str, float]:
     }
 
 
-def _light_client(url: str, stop: threading.Event) -> threading.Thread:
-    """A websocket client that reports a camera (viser then counts it) and reads everything."""
+def _light_client(url: str, stop: threading.Event, counts: dict[str, int] | None = None) -> threading.Thread:
+    """A websocket client that reports a camera (viser then counts it) and reads everything.
+
+    With ``counts``, each frame read while ``counts["on"]`` is set adds to its ``bytes``,
+    ``frames`` and ``poses`` (the arm's pose updates in it, :func:`pose_messages`).
+    """
     import msgspec
     import viser
     from websockets.sync.client import connect
@@ -236,9 +251,13 @@ def _light_client(url: str, stop: threading.Event) -> threading.Thread:
         try:
             while not stop.is_set():
                 try:
-                    ws.recv(timeout=0.5)
+                    frame = ws.recv(timeout=0.5)
                 except TimeoutError:
                     continue
+                if counts is not None and counts["on"] and isinstance(frame, bytes):
+                    counts["bytes"] += len(frame)
+                    counts["frames"] += 1
+                    counts["poses"] += pose_messages(frame, POSE_NODE)
         except Exception:
             return
         finally:
@@ -247,6 +266,45 @@ def _light_client(url: str, stop: threading.Event) -> threading.Thread:
     t = threading.Thread(target=read, daemon=True)
     t.start()
     return t
+
+
+def light_clients(n_clients: int, seconds: float, warmup: float = 4.0) -> dict[str, Any]:
+    """The shared page's traffic to ``n_clients`` light websocket clients (no browser's CPU).
+
+    The same measures as :func:`browsers` for what the server sends, without the rendering
+    tabs competing for the machine's cores.
+    """
+    from app.core.settings import ServeOptions, Settings
+    from app.server import App
+
+    app = App(ServeOptions(port=0, export_dir="out/exports", settings=Settings(task="loop"))).start()
+    stop = threading.Event()
+    counts = [{"on": 0, "bytes": 0, "frames": 0, "poses": 0} for _ in range(n_clients)]
+    try:
+        readers = [_light_client(f"ws://127.0.0.1:{app.port}", stop, c) for c in counts]
+        time.sleep(warmup)
+        t0, f0, sim0 = time.perf_counter(), app.session.frames_sent, app.session.sim.latest.main.t
+        for c in counts:
+            c["on"] = 1
+        time.sleep(seconds)
+        for c in counts:
+            c["on"] = 0
+        wall = time.perf_counter() - t0
+        frames_sent, rtf = (app.session.frames_sent - f0) / wall, (app.session.sim.latest.main.t - sim0) / wall
+    finally:
+        stop.set()
+        for r in readers:
+            r.join(2)
+        app.close(timeout=3.0)
+    return {
+        "light_clients": n_clients,
+        "seconds": round(wall, 2),
+        "bytes_per_s": _spread([c["bytes"] / wall for c in counts], 0),
+        "frames_per_s": _spread([c["frames"] / wall for c in counts], 1),
+        "pose_updates_received_per_s": _spread([c["poses"] / wall for c in counts], 1),
+        "server_pose_frames_per_s": round(frames_sent, 1),
+        "server_rtf": round(rtf, 3),
+    }
 
 
 def _keeps_up(row: dict[str, Any]) -> bool:
@@ -321,18 +379,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clients", type=int, nargs="*", default=[1, 10], help="tab counts to measure (default 1 10)")
     parser.add_argument("--seconds", type=float, default=10.0, help="measured window per count [s]")
     parser.add_argument("--capacity", action="store_true", help="measure per-client session capacity instead")
+    parser.add_argument(
+        "--light",
+        action="store_true",
+        help="light websocket clients instead of browsers (no rendering on this machine)",
+    )
     parser.add_argument("--max-sessions", type=int, default=12, help="most sessions the capacity run tries")
+    parser.add_argument("--viewport", default="1400x900", help="browser tab size WxH [px] (default 1400x900)")
     parser.add_argument("--json", default=None, help="also write the report to this file")
     args = parser.parse_args(argv)
     report: dict[str, Any] = {"machine": machine()}
     if args.capacity:
         report["capacity"] = capacity(args.max_sessions)
     else:
-        report["browsers"] = []
+        key = "light_clients" if args.light else "browsers"
+        report[key] = []
         for n in args.clients:
-            row = browsers(n, args.seconds)
+            w, h = (int(v) for v in args.viewport.lower().split("x"))
+            row = light_clients(n, args.seconds) if args.light else browsers(n, args.seconds, viewport=(w, h))
             print(json.dumps(row), flush=True)
-            report["browsers"].append(row)
+            report[key].append(row)
     text = json.dumps(report, indent=1)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
