@@ -184,7 +184,8 @@ def draw_sweep_speed(results: Sequence[RunResult], out: Path) -> None:
     ax.set_ylabel("distance of link two to the obstacle [mm]")
     ax.legend(title="cruise speed")
     v_m = results[0].summary["v_m"] if results else float("nan")
-    fig.suptitle(f"Fig. 17: link two to the obstacle for different task speeds, v_m = {v_m:g} m/s", fontsize=9)
+    method = f"v_m = {v_m:g} m/s" if v_m is not None else _title(results[0])
+    fig.suptitle(f"Fig. 17: link two to the obstacle for different task speeds, {method}", fontsize=9)
     _save(fig, out / "fig17_distance_vs_tip_x.png")
 
 
