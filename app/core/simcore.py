@@ -460,6 +460,7 @@ class SimCore:
             "tool": self.robot.tool,
             "max_orientation_error_deg": None if math.isnan(st.max_tilt) else round(math.degrees(st.max_tilt), 4),
             **self.main.limit_report(),
+            **self.main.qp_report(),
         }
         if self.ghost is not None:
             out["ghost_method"] = self.settings.compare
