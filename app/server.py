@@ -87,6 +87,8 @@ class App:
         self.server.initial_camera.position, self.server.initial_camera.look_at = self.camera
         self._lock = threading.Lock()
         self._sessions: dict[int, Session] = {}
+        self._pending = 0
+        """Per-client sessions being built (their places reserved under the cap)."""
         self.refused = 0
         """Tabs turned away because every session was in use (per-client mode)."""
         self._stop = threading.Event()
@@ -129,22 +131,39 @@ class App:
         from app.sessions import Session
 
         cap = self.session_options.max_sessions
-        with self._lock:
-            full = len(self._sessions) >= cap or self._stop.is_set()
+        with self._lock:  # a place is reserved at once: tabs arriving together cannot pass the cap
+            full = len(self._sessions) + self._pending >= cap or self._stop.is_set()
             if full:
                 self.refused += 1
+            else:
+                self._pending += 1
         if full:
             client.gui.add_markdown(FULL_MESSAGE.format(n=cap))
             log.info("client %d refused: all %d sessions in use", client.client_id, cap)
             return
-        client.camera.position, client.camera.look_at = self.camera
-        session = Session(client, self.options, self._robot_for, label=f"#{client.client_id}")
+        try:
+            client.camera.position, client.camera.look_at = self.camera
+            session = Session(client, self.options, self._robot_for, label=f"#{client.client_id}")
+            if self._started:
+                session.start()
+        finally:
+            with self._lock:
+                self._pending -= 1
         with self._lock:
-            gone = self._stop.is_set()
-            if not gone:
+            keep = not self._stop.is_set()
+            if keep:
                 self._sessions[client.client_id] = session
-        if self._started and not gone:
-            session.start()
+        if not keep:
+            session.close(timeout=1.0)
+            return
+        if client.client_id not in self.server.get_clients():
+            # The tab left while its session was being built: its disconnect may have found
+            # nothing to free; whichever handler takes the session out closes it.
+            with self._lock:
+                mine = self._sessions.pop(client.client_id, None) is session
+            if mine:
+                session.close(timeout=1.0)
+            return
         log.info("session %s opened", session.label)
 
     def _client_left(self, client: viser.ClientHandle) -> None:
