@@ -159,3 +159,28 @@ def test_shared_mode_has_one_session_for_every_client(robot: Any, tmp_path: Path
             other.session  # noqa: B018
     finally:
         assert other.close(timeout=2.0)
+
+
+def test_tabs_arriving_together_cannot_pass_the_cap(per_client: App) -> None:
+    clients: list[Client] = []
+    lock = threading.Lock()
+
+    def join() -> None:
+        c = Client(per_client.port)
+        with lock:
+            clients.append(c)
+
+    threads = [threading.Thread(target=join) for _ in range(5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    try:
+        wait_until(lambda: per_client.refused == 3, 20, "three of five tabs refused")
+        wait_until(lambda: len(per_client.sessions()) == 2, 20, "two sessions")
+        time.sleep(0.5)
+        assert len(per_client.sessions()) == 2 and per_client.refused == 3
+    finally:
+        for c in clients:
+            c.close()
+    wait_until(lambda: not per_client.sessions(), 10, "every session freed")
