@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "objective of robot.objectives.METHODS)",
     )
     parser.add_argument(
+        "--skip",
+        type=_names,
+        default=None,
+        help="comma list of METHOD:FAMILY pairs not run (a method too slow for a family), e.g. cbf-qp:feeding",
+    )
+    parser.add_argument(
         "--duration",
         type=float,
         default=None,

@@ -37,6 +37,24 @@ def _count(name: str, value: int, hi: int) -> int:
     return value
 
 
+def skip_of(
+    pairs: tuple[str, ...], chosen: tuple[methods.StudyMethod, ...], families: tuple[str, ...]
+) -> tuple[tuple[str, str], ...]:
+    """``METHOD:FAMILY`` words as validated ``(method, family)`` pairs.
+
+    Raises:
+        InvalidParameter: not ``METHOD:FAMILY``, or a method or family not in the study.
+    """
+    out = []
+    labels = {m.label for m in chosen}
+    for word in pairs:
+        method, _, family = word.partition(":")
+        if method not in labels or family not in families:
+            raise InvalidParameter(f"skip must be METHOD:FAMILY of the study's methods and families, got {word!r}")
+        out.append((method, family))
+    return tuple(sorted(set(out)))
+
+
 def config_of(ns: argparse.Namespace) -> tuple[StudyConfig, tuple[methods.StudyMethod, ...], Path]:
     """The validated study, its methods and its folder.
 
@@ -63,6 +81,7 @@ def config_of(ns: argparse.Namespace) -> tuple[StudyConfig, tuple[methods.StudyM
         duration=param("duration").check(duration),
         dt=default("dt"),
         batch_size=_count("batch_size", ns.batch_size, MAX_SCENES),
+        skip=skip_of(ns.skip or (), chosen, families),
     )
     if ns.workers is not None:
         _count("workers", ns.workers, MAX_WORKERS)
@@ -96,8 +115,9 @@ def command_of(config: StudyConfig, folder: Path) -> str:
     """The command line that makes this study."""
     return (
         f"lwa4-avoid study --seed {config.seed} --scenes {config.scenes} --families {','.join(config.families)} "
-        f"--methods {','.join(config.methods)} --duration {config.duration:g} --batch-size {config.batch_size} "
-        f"--out {folder}"
+        f"--methods {','.join(config.methods)} --duration {config.duration:g} --batch-size {config.batch_size}"
+        + (f" --skip {','.join(f'{m}:{f}' for m, f in config.skip)}" if config.skip else "")
+        + f" --out {folder}"
     )
 
 
@@ -138,7 +158,7 @@ def main(ns: argparse.Namespace) -> int:
         config, chosen, folder, ns.scheduler, ns.workers, ns.timeout, progress=ns.progress, fresh=ns.fresh
     )
     table = store.merged(folder)
-    expected = config.scenes * len(config.families) * len(config.methods)
+    expected = config.runs()
     if table.num_rows != expected:
         raise InvalidParameter(f"out: {folder} holds {table.num_rows} runs, expected {expected}; rerun with --fresh")
     store.write_runs(folder, table)

@@ -56,11 +56,22 @@ class StudyConfig:
     """Step [s]."""
     batch_size: int
     """Scenes per task."""
+    skip: tuple[tuple[str, str], ...] = ()
+    """``(method, family)`` pairs not run (a method too slow for a family's budget)."""
 
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["families"], d["methods"] = list(self.families), list(self.methods)
+        d["skip"] = [list(p) for p in self.skip]
         return d
+
+    def methods_of(self, family: str) -> tuple[str, ...]:
+        """The methods run on ``family``'s scenes."""
+        return tuple(m for m in self.methods if (m, family) not in self.skip)
+
+    def runs(self) -> int:
+        """(Scene, method) runs of the whole study."""
+        return self.scenes * sum(len(self.methods_of(f)) for f in self.families)
 
     def batches(self) -> list[tuple[str, str, tuple[int, ...]]]:
         """``(key, family, scene indices)`` of every batch, family by family."""
@@ -104,7 +115,7 @@ def _connect(scheduler: str | None, workers: int | None, timeout: float) -> tupl
             n_workers=n,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",
             silence_logs=logging.ERROR,
         )
         return Client(cluster), cluster
@@ -164,7 +175,7 @@ def run_study(
                 config.seed,
                 family,
                 indices,
-                methods,
+                tuple(m for m in methods if m.label in config.methods_of(family)),
                 config.duration,
                 config.dt,
                 key=f"study-{key}-{token}",
