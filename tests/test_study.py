@@ -13,11 +13,12 @@ from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
+import pyarrow as pa
 import pytest
 from numpy.testing import assert_allclose
 
 from app.study import args as study_args
-from app.study import methods, scenes, stats
+from app.study import methods, report, scenes, stats
 from app.study.metrics import run
 from app.study.store import SCHEMA
 from robot import description as desc
@@ -255,3 +256,57 @@ def test_bad_options_end_with_an_error_naming_them(argv: list[str], name: str, c
 def test_objective_of_every_method_builds() -> None:
     for m in methods.study_methods():
         assert type(m.objective()) is type(make_objective(m.method))
+
+
+# ----------------------------------------------------------------------------- summary
+
+
+def _table(clear_a: list[bool], clear_b: list[bool], tracked_b: list[bool] | None = None) -> pa.Table:
+    """A runs table of two methods on the same spheres scenes, only the outcomes set."""
+    rows = []
+    for i, (ca, cb) in enumerate(zip(clear_a, clear_b, strict=True)):
+        for method, clear, tracked in (
+            ("ev-lambda-1", ca, True),
+            ("reciprocal", cb, tracked_b[i] if tracked_b else True),
+        ):
+            row = dict.fromkeys(SCHEMA.names, 0.0)
+            row.update(family="spheres", index=i, method=method, on_path=False, n_obstacles=1, clear=clear)
+            row.update(tracked=tracked, success=clear and tracked, collision=not clear, self_collision=False)
+            row.update(
+                min_clearance_mm=10.0 if clear else -5.0, joint_limit_steps=0, task_scaled_steps=0, diverged=False
+            )
+            rows.append(row)
+    return pa.Table.from_pylist(rows, schema=SCHEMA)
+
+
+def test_claim_verdicts_follow_the_paired_test() -> None:
+    n = 20
+    better = report.summarize(
+        _table([True] * n, [True] * 10 + [False] * 10), ["spheres"], ["ev-lambda-1", "reciprocal"]
+    )
+    test = better["claim"]["tests"][0]
+    assert test["clear"]["a_only"] == 10 and test["clear"]["b_only"] == 0
+    assert test["clear"]["exact_p"] == pytest.approx(2 / 2**10)
+    assert test["verdict"] == "supported"
+    assert test["min_clearance_diff_mm"]["mean"] == pytest.approx(7.5)  # 10 scenes 15 mm apart, 10 equal
+    assert better["per_method"]["all"]["reciprocal"]["clear"]["ci95"] == pytest.approx(stats.wilson(10, 20), abs=1e-4)
+    worse = report.summarize(_table([True] * 10 + [False] * 10, [True] * n), ["spheres"], ["ev-lambda-1", "reciprocal"])
+    assert worse["claim"]["tests"][0]["verdict"] == "contradicted"
+    tie = report.summarize(
+        _table([True] * 19 + [False], [True] * 18 + [False] * 2), ["spheres"], ["ev-lambda-1", "reciprocal"]
+    )
+    assert tie["claim"]["tests"][0]["verdict"] == "not shown"  # 1 discordant pair: p = 1
+    tracks = report.summarize(
+        _table([True] * n, [False] * 10 + [True] * 10, [True] * 10 + [False] * 10),
+        ["spheres"],
+        ["ev-lambda-1", "reciprocal"],
+    )
+    assert tracks["claim"]["tests"][0]["verdict"] == "supported"  # the reciprocal tracks worse, not the escape velocity
+
+
+def test_skipped_pairs_are_not_run() -> None:
+    from app.study.engine import StudyConfig
+
+    c = StudyConfig(0, 4, ("spheres", "feeding"), ("ev-lambda-1", "cbf-qp"), 1.0, 1e-3, 2, (("cbf-qp", "feeding"),))
+    assert c.methods_of("feeding") == ("ev-lambda-1",) and c.methods_of("spheres") == ("ev-lambda-1", "cbf-qp")
+    assert c.runs() == 4 * 3
