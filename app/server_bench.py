@@ -113,33 +113,48 @@ def machine() -> dict[str, Any]:
     }
 
 
-def _rtf_sampler(get_t: Any, stop: threading.Event, out: list[tuple[float, float]]) -> None:
-    while not stop.wait(0.25):
-        out.append((time.perf_counter(), float(get_t())))
-
-
 def browsers(
     n_clients: int,
     seconds: float,
     warmup: float = 6.0,
     scene: str = "paper-6.2",
     viewport: tuple[int, int] = (1400, 900),
+    nice: int = 0,
 ) -> dict[str, Any]:
     """Open the page in ``n_clients`` headless Chromium tabs; per-tab traffic and the server's RTF.
+
+    The server runs in its own process (``lwa4-avoid serve``), so that this process's work
+    (playwright's copy of every websocket frame, decoding them) does not share its GIL; its
+    real-time factor is read from the page's status panel (the simulated time ``t``, fitted
+    against the wall clock).
 
     Args:
         n_clients: Tabs open at once.
         seconds: Measured window [s] (after ``warmup`` [s] for the scene and the first plots).
         scene: Preset scene served (on its loop task, so that the arm keeps moving).
         viewport: Each tab's size [px] (software WebGL's cost grows with it).
+        nice: Scheduling niceness of the browser (0: as the server; 19: the server first, as if
+            the tabs rendered on other machines: software WebGL takes every core it can).
     """
+    import re
+    import subprocess
+    import sys
+    import tempfile
+
+    import numpy as np
     from playwright.sync_api import sync_playwright
 
-    from app.core.settings import ServeOptions, Settings
-    from app.server import App
-
-    app = App(ServeOptions(port=0, scene=scene, export_dir="out/exports", settings=Settings(task="loop"))).start()
-    url = f"http://127.0.0.1:{app.port}/"
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--scene", scene, "--task", "loop"]
+    server = subprocess.Popen([*cmd, "--log-level", "WARNING"], stdout=subprocess.PIPE, text=True)
+    assert server.stdout is not None
+    url = ""
+    for line in server.stdout:
+        m = re.search(r"serving (http://\S+) ", line)
+        if m:
+            url = m.group(1) + "/"
+            break
+    if not url:
+        raise RuntimeError(f"the server did not start: {' '.join(cmd)}")
     counts = [{"bytes": 0, "frames": 0, "poses": 0} for _ in range(n_clients)]
     counting = threading.Event()
 
@@ -153,9 +168,16 @@ def browsers(
 
         return lambda ws: ws.on("framereceived", on_frame)
 
+    sim_t: list[tuple[float, float]] = []
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            exe = str(CHROMIUM)
+            if nice:
+                wrapper = Path(tempfile.mkdtemp(prefix="lwa4-bench-")) / "chromium"
+                wrapper.write_text(f'#!/bin/sh\nexec nice -n {int(nice)} {CHROMIUM} "$@"\n')
+                wrapper.chmod(0o755)
+                exe = str(wrapper)
+            browser = p.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
             pages = []
             for k in range(n_clients):
                 page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
@@ -166,43 +188,37 @@ def browsers(
                 page.wait_for_function(f"!!window.__viserMutable?.nodeRefFromName[{ARM_NODE!r}]", timeout=120000)
                 page.evaluate(POSE_PROBE_JS, [ARM_NODE])
             pages[0].wait_for_timeout(warmup * 1000)  # playwright delivers events while it waits
-            samples: list[tuple[float, float]] = []
-            stop = threading.Event()
-            sampler = threading.Thread(
-                target=_rtf_sampler, args=(lambda: app.session.sim.latest.main.t, stop, samples), daemon=True
-            )
             probes0 = [_probe(page) for page in pages]
-            frames0 = app.session.frames_sent
             counting.set()
             t0 = time.perf_counter()
-            sampler.start()
             while time.perf_counter() - t0 < seconds:
-                pages[0].wait_for_timeout(100)
+                text = pages[0].evaluate("document.body.innerText")
+                m = re.search(r"t = ([0-9.]+) s", text)
+                if m:
+                    sim_t.append((time.perf_counter(), float(m.group(1))))
+                pages[0].wait_for_timeout(500)
             counting.clear()
             wall = time.perf_counter() - t0
-            frames_sent = (app.session.frames_sent - frames0) / wall
             probes = [_probe(page) for page in pages]
             spans = [b[0] - a[0] for a, b in zip(probes0, probes, strict=True)]
             poses = [(b[1] - a[1]) / w for a, b, w in zip(probes0, probes, spans, strict=True)]
             renders = [(b[2] - a[2]) / w for a, b, w in zip(probes0, probes, spans, strict=True)]
-            stop.set()
-            sampler.join()
             browser.close()
     finally:
-        app.close(timeout=2.0)
-    rtf = (samples[-1][1] - samples[0][1]) / (samples[-1][0] - samples[0][0]) if len(samples) > 1 else float("nan")
-    bytes_s = [c["bytes"] / wall for c in counts]
-    frames_s = [c["frames"] / wall for c in counts]
+        server.terminate()
+        server.wait(10)
+    w, t = np.array(sim_t).T if len(sim_t) > 2 else (np.zeros(0), np.zeros(0))
+    rtf = float(np.polyfit(w, t, 1)[0]) if len(w) > 2 else float("nan")
     return {
         "clients": n_clients,
         "viewport": f"{viewport[0]}x{viewport[1]}",
+        "browser_nice": nice,
         "seconds": round(wall, 2),
-        "bytes_per_s": _spread(bytes_s, 0),
-        "frames_per_s": _spread(frames_s, 1),
+        "bytes_per_s": _spread([c["bytes"] / wall for c in counts], 0),
+        "frames_per_s": _spread([c["frames"] / wall for c in counts], 1),
         "pose_updates_received_per_s": _spread([c["poses"] / wall for c in counts], 1),
         "pose_changes_drawn_per_s": _spread(poses, 1),
         "rendered_frames_per_s": _spread(renders, 1),
-        "server_pose_frames_per_s": round(frames_sent, 1),
         "server_rtf": round(rtf, 3),
     }
 
@@ -385,6 +401,7 @@ def main(argv: list[str] | None = None) -> int:
         help="light websocket clients instead of browsers (no rendering on this machine)",
     )
     parser.add_argument("--max-sessions", type=int, default=12, help="most sessions the capacity run tries")
+    parser.add_argument("--nice", type=int, default=0, help="niceness of the browser processes (19: the server first)")
     parser.add_argument("--viewport", default="1400x900", help="browser tab size WxH [px] (default 1400x900)")
     parser.add_argument("--json", default=None, help="also write the report to this file")
     args = parser.parse_args(argv)
@@ -396,7 +413,11 @@ def main(argv: list[str] | None = None) -> int:
         report[key] = []
         for n in args.clients:
             w, h = (int(v) for v in args.viewport.lower().split("x"))
-            row = light_clients(n, args.seconds) if args.light else browsers(n, args.seconds, viewport=(w, h))
+            row = (
+                light_clients(n, args.seconds)
+                if args.light
+                else browsers(n, args.seconds, viewport=(w, h), nice=args.nice)
+            )
             print(json.dumps(row), flush=True)
             report[key].append(row)
     text = json.dumps(report, indent=1)
