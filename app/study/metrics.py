@@ -10,7 +10,7 @@ Metrics, read from the recorder and :meth:`robot.sim.Simulation.limit_report`:
 * ``collision``: any pair of the fitted geometry below 0 at a step (``distance`` < 0, or a
   contact the plant counted); ``self_collision``: a self pair below 0;
 * ``min_clearance_mm``: least link-obstacle distance; ``time_below_safe_s``: time with some
-  link closer than :data:`D_SAFE`;
+  link closer than :data:`D_SAFE` (the table's ``d_safe``);
 * ``max_tracking_error_mm``, ``rms_tracking_error_mm``; ``max_orientation_error_deg`` where the
   task holds an orientation (feeding: the bowl level), else NaN;
 * the limit figures (position-limit steps and excursion, speed and torque ratios, largest
@@ -35,10 +35,12 @@ from app.study.scenes import Scene, motion_of, q0_of_family, robot_of, trajector
 from robot import controller as ctl
 from robot import feeding_scene as fs
 from robot.errors import SimulationDiverged
+from robot.params import default
 from robot.sim import Obstacles, SimParams, Simulation
 
-D_SAFE = 0.05
-"""Distance below which a link counts as "close" for ``time_below_safe_s`` [m] (ours)."""
+D_SAFE = default("d_safe")
+"""Distance below which a link counts as "close" for ``time_below_safe_s`` [m]: the parameter
+table's ``d_safe`` (the clearance the barrier QP keeps)."""
 TRACKING_MM = 5.0
 """Largest tracking error of a successful run [mm]."""
 ORIENTATION_DEG = 2.0
