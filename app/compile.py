@@ -40,6 +40,9 @@ def compile_all() -> dict[str, object]:
                 sim.trajectory = traj
                 sim.step()
             sim.snapshot()
+    qp = Simulation(robot_model.load(), SimParams(objective=make_objective("cbf-qp")), obstacles, record_capacity=4)
+    for _ in range(2):  # the barrier QP's assembly and command (its rows with a pair in range)
+        qp.step()
     for name in METHODS:
         make_objective(name).escape_speed(np.array([0.1]))
     K.self_pairs(np.zeros((2, 6)), np.zeros((2, K.G_N)), np.array([[0.0, 1.0]]), np.zeros((1, K.SELF_N)))
