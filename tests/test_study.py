@@ -18,7 +18,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from app.study import args as study_args
-from app.study import methods, report, scenes, stats
+from app.study import methods, report, scenes, stats, tables
 from app.study.metrics import run
 from app.study.store import SCHEMA
 from robot import description as desc
@@ -288,6 +288,8 @@ def test_claim_verdicts_follow_the_paired_test() -> None:
     assert test["clear"]["a_only"] == 10 and test["clear"]["b_only"] == 0
     assert test["clear"]["exact_p"] == pytest.approx(2 / 2**10)
     assert test["verdict"] == "supported"
+    md = tables.markdown(better, ["spheres"], ["ev-lambda-1", "reciprocal"])
+    assert "| ev-lambda-1 | 100.0 % vs 50.0 % | 10 / 0 | 0.002 (0.002) |" in md and "**supported**" in md
     assert test["min_clearance_diff_mm"]["mean"] == pytest.approx(7.5)  # 10 scenes 15 mm apart, 10 equal
     assert better["per_method"]["all"]["reciprocal"]["clear"]["ci95"] == pytest.approx(stats.wilson(10, 20), abs=1e-4)
     worse = report.summarize(_table([True] * 10 + [False] * 10, [True] * n), ["spheres"], ["ev-lambda-1", "reciprocal"])

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from app.study import args as study_args
-from app.study import figures, methods, report, scenes, store
+from app.study import figures, methods, report, scenes, store, tables
 from app.study.engine import EngineReport, StudyConfig, run_study
 from app.study.metrics import D_SAFE, ORIENTATION_DEG, TRACKING_MM, controller_of
 from robot.errors import InvalidParameter, check_range
@@ -150,6 +150,15 @@ def print_table(summary: dict[str, Any], config: StudyConfig) -> None:
         )
 
 
+def previous_engines(folder: Path) -> list[dict[str, Any]]:
+    """How the batches already in ``folder`` were run (from its ``summary.json``, if any)."""
+    path = folder / "summary.json"
+    if not path.exists():
+        return []
+    old = json.loads(path.read_text()).get("engine", [])
+    return list(old) if isinstance(old, list) else [old]
+
+
 def main(ns: argparse.Namespace) -> int:
     """Run (or resume) the study and write its folder."""
     config, chosen, folder = config_of(ns)
@@ -163,20 +172,19 @@ def main(ns: argparse.Namespace) -> int:
         raise InvalidParameter(f"out: {folder} holds {table.num_rows} runs, expected {expected}; rerun with --fresh")
     store.write_runs(folder, table)
     summary = report.summarize(table, list(config.families), list(config.methods))
-    wall = sum(table.column("wall_s").to_pylist())
+    engines = [] if ns.fresh else previous_engines(folder)
+    if engine.batches_run:
+        engines.append({**asdict(engine), "cpu_count": os.cpu_count(), "elapsed_s": round(time.perf_counter() - t0, 2)})
     out = {
         "command": command_of(config, folder),
         "config": config.as_json(),
         "parameters": parameters(config, chosen),
-        "engine": {
-            **asdict(engine),
-            "cpu_count": os.cpu_count(),
-            "run_wall_s_total": round(wall, 2),
-            "elapsed_s": round(time.perf_counter() - t0, 2),
-        },
+        "engine": engines,
+        "run_wall_s_total": round(sum(table.column("wall_s").to_pylist()), 2),
         **summary,
     }
     (folder / "summary.json").write_text(json.dumps(_clean(out), indent=1) + "\n")
+    (folder / "tables.md").write_text(tables.markdown(out, list(config.families), list(config.methods)))
     figures.draw_all(summary, table, list(config.families), list(config.methods), folder)
     print_table(summary, config)
     print(
