@@ -7,8 +7,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from app.experiments.figures import _save, plt
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
 from app.experiments.results import RunResult
+
+DPI = 100
+"""Resolution of the saved figures [dots per inch]."""
 
 COLOURS = {"escape-velocity": "tab:blue", "cbf-qp": "tab:red"}
 TITLES = {
@@ -28,6 +35,8 @@ def draw_barrier(results: Sequence[RunResult], tables: dict[str, Any], out: Path
         by_scene.setdefault(str(r.summary["qp_scene"]), []).append(r)
     for scene, runs in by_scene.items():
         fig, (ax_d, ax_e) = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+        for ax in (ax_d, ax_e):
+            ax.grid(alpha=0.35)
         for r in runs:
             s = r.series
             d = s["distance_mm"]
@@ -46,4 +55,6 @@ def draw_barrier(results: Sequence[RunResult], tables: dict[str, Any], out: Path
         ax_e.set_yscale("symlog", linthresh=1.0)
         ax_e.set_ylim(bottom=0.0)
         fig.suptitle(TITLES.get(scene, scene), fontsize=9)
-        _save(fig, out / f"qp_{scene}.png")
+        fig.tight_layout()
+        fig.savefig(out / f"qp_{scene}.png", dpi=DPI)
+        plt.close(fig)
