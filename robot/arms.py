@@ -322,22 +322,15 @@ def _fitted(
     model: pin.Model, visual: pin.GeometryModel, geometry: Geometry, cache: Path
 ) -> list[tuple[int, fit.FittedPrimitive]]:
     """``(joint, primitive)`` of every link with meshes, read from ``cache`` when it is there."""
-    if cache.is_file():
+    try:
         rows = json.loads(cache.read_text())
         return [
-            (
-                int(r["joint"]),
-                fit.FittedPrimitive(
-                    r["link"],
-                    r["part"],
-                    tuple(r["centre"]),
-                    tuple(r["axis"]),
-                    float(r["half_length"]),
-                    float(r["radius"]),
-                ),
-            )
+            (int(r["joint"]), fit.FittedPrimitive(r["link"], r["part"], tuple(r["centre"]), tuple(r["axis"]),
+                                                  float(r["half_length"]), float(r["radius"])))
             for r in rows
-        ]
+        ]  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError):  # no cache yet, or an unreadable one: fit again
+        pass
     out = []
     for link, (joint, v, tri) in lwa4_model.link_meshes(model, visual).items():
         for p in fit.fit_mesh(link, v, tri, fit.MAX_PRIMITIVES if geometry == "fitted" else 1):
