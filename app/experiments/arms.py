@@ -21,8 +21,10 @@ Readings (ours; the LWA4's coordinates mean nothing to another arm):
   lambda = 1 m, :func:`reference_speed`), as ``run feeding`` does on the LWA4; the escape
   velocity at lambda = 1 m with v_m scaled to it, each baseline at the gain that gives it. The
   escape velocity also runs at the paper's v_m = 20 m/s itself (``matched`` false), whose start
-  speed depends on the arm (its size, its number of primitives). The arm reading: limits on,
-  geometry fitted to the arm's meshes with its self pairs.
+  speed depends on the arm (its size, its number of primitives); a method with no gain to
+  match (the barrier QP, ``cbf-qp``, whose obstacles act through its constraints) runs at its
+  own defaults (``matched`` false). The arm reading: limits on, geometry fitted to the arm's
+  meshes with its self pairs.
 
 ``summary.json`` and ``arms.png`` go to ``--out`` (default ``docs/results-arms``).
 """
@@ -125,7 +127,11 @@ def solve_start(robot: RobotModel, target: FloatArray, steps: int = 200, damping
 
 
 def _params(controller: ctl.ControllerParams, method: str, gain: float | None = None, v_m: float = V_M) -> SimParams:
-    objective = EscapeVelocity(v_m=v_m, length_scale=LAMBDA) if gain is None else make_objective(method, gain=gain)
+    """The escape velocity at ``v_m``; a baseline at ``gain``; a method without one at its defaults."""
+    if method == EscapeVelocity.name:
+        objective = EscapeVelocity(v_m=v_m, length_scale=LAMBDA)
+    else:
+        objective = make_objective(method) if gain is None else make_objective(method, gain=gain)
     return SimParams(controller=controller, objective=objective)
 
 
@@ -168,9 +174,8 @@ def run_scene(
                 gain = equal_null_space_speed_gain(
                     robot, _params(controller, method, 1.0), obstacles, method, target, q0
                 )
-            except InvalidParameter as exc:  # a method with no gain to match (not a gradient objective)
-                rows.append({"arm": robot.arm, "scene": scene, "method": method, "skipped": str(exc)})
-                continue
+            except InvalidParameter:  # no gain to match (the barrier QP: no obstacle term in g)
+                gain = None  # run at its own defaults
         params = _params(controller, method, gain, v_m)
         n = round(run_s / params.dt)
         sim = Simulation(robot, params, obstacles, line, q0=q0, record_capacity=n + 1)
@@ -192,8 +197,8 @@ def run_scene(
             geometry="fitted",
         )
         summary = run_summary(spec, sim, run_s, time.perf_counter() - t0, diverged)
-        matched = method != EscapeVelocity.name or v_m != V_M
-        label = method if matched else f"{method} (paper v_m)"
+        matched = (method != EscapeVelocity.name and gain is not None) or (method == EscapeVelocity.name and v_m != V_M)
+        label = method if matched else f"{method} ({'paper v_m' if method == EscapeVelocity.name else 'its defaults'})"
         rows.append({"label": label, **_row(robot, scene, summary, sim), "matched": matched})
     return rows
 
@@ -244,7 +249,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                 f"| {r['arm']} | {r['scene']} | {r['method']} | not run: no gain to match (summary.json) |||||||||"
             )
             continue
-        knob = f"{r['v_m']:.3g}" if r["v_m"] is not None else f"{r['gain']:.4g}"
+        knob = f"{r['v_m']:.3g}" if r["v_m"] is not None else "defaults" if r["gain"] is None else f"{r['gain']:.4g}"
         ori = "" if r["max_orientation_error_deg"] is None else f"{r['max_orientation_error_deg']:.3f}"
         lines.append(
             f"| {r['arm']} | {r['scene']} | {r['label']} | {knob} | {r['initial_clearance_mm']:.1f}, "
