@@ -125,8 +125,9 @@ def browsers(
 
     The server runs in its own process (``lwa4-avoid serve``), so that this process's work
     (playwright's copy of every websocket frame, decoding them) does not share its GIL; its
-    real-time factor is read from the page's status panel (the simulated time ``t``, fitted
-    against the wall clock).
+    real-time factor is read from the status panel's updates (the simulated time ``t``, fitted
+    against the wall clock) by one more, light websocket client that reads them as they come
+    (a tab that renders slowly also reads its messages late).
 
     Args:
         n_clients: Tabs open at once.
@@ -189,16 +190,19 @@ def browsers(
                 page.evaluate(POSE_PROBE_JS, [ARM_NODE])
             pages[0].wait_for_timeout(warmup * 1000)  # playwright delivers events while it waits
             probes0 = [_probe(page) for page in pages]
+            stop = threading.Event()
+            status: list[tuple[float, float]] = []
+            reader = _light_client(url.replace("http://", "ws://").rstrip("/"), stop, sim_t=status)
+            pages[0].wait_for_timeout(1000)
             counting.set()
             t0 = time.perf_counter()
             while time.perf_counter() - t0 < seconds:
-                text = pages[0].evaluate("document.body.innerText")
-                m = re.search(r"t = ([0-9.]+) s", text)
-                if m:
-                    sim_t.append((time.perf_counter(), float(m.group(1))))
-                pages[0].wait_for_timeout(500)
+                pages[0].wait_for_timeout(100)
             counting.clear()
             wall = time.perf_counter() - t0
+            stop.set()
+            reader.join(2)
+            sim_t = [(w, t) for w, t in status if t0 <= w <= t0 + wall]
             probes = [_probe(page) for page in pages]
             spans = [b[0] - a[0] for a, b in zip(probes0, probes, strict=True)]
             poses = [(b[1] - a[1]) / w for a, b, w in zip(probes0, probes, spans, strict=True)]
@@ -237,11 +241,37 @@ def _spread(values: list[float], digits: int) -> dict[str, float]:
     }
 
 
-def _light_client(url: str, stop: threading.Event, counts: dict[str, int] | None = None) -> threading.Thread:
+def status_times(frame: bytes) -> list[float]:
+    """Simulated times ``t`` [s] of the status panel updates in one websocket frame."""
+    import re
+
+    import msgspec
+    import zstandard
+
+    size, packed = int.from_bytes(frame[:8], "little"), int.from_bytes(frame[8:16], "little")
+    inner = msgspec.msgpack.decode(
+        zstandard.ZstdDecompressor().decompress(frame[16 : 16 + packed], max_output_size=size)
+    )
+    out = []
+    for m in inner["messages"]:
+        text = m.get("updates", {}).get("_markdown") if m.get("type") == "GuiUpdateMessage" else None
+        hit = re.match(r"\*\*t = ([0-9.]+) s\*\*", text) if isinstance(text, str) else None
+        if hit:
+            out.append(float(hit.group(1)))
+    return out
+
+
+def _light_client(
+    url: str,
+    stop: threading.Event,
+    counts: dict[str, int] | None = None,
+    sim_t: list[tuple[float, float]] | None = None,
+) -> threading.Thread:
     """A websocket client that reports a camera (viser then counts it) and reads everything.
 
     With ``counts``, each frame read while ``counts["on"]`` is set adds to its ``bytes``,
-    ``frames`` and ``poses`` (the arm's pose updates in it, :func:`pose_messages`).
+    ``frames`` and ``poses`` (the arm's pose updates in it, :func:`pose_messages`). With
+    ``sim_t``, each status update appends (wall time, simulated time ``t``).
     """
     import msgspec
     import viser
@@ -274,6 +304,8 @@ def _light_client(url: str, stop: threading.Event, counts: dict[str, int] | None
                     counts["bytes"] += len(frame)
                     counts["frames"] += 1
                     counts["poses"] += pose_messages(frame, POSE_NODE)
+                if sim_t is not None and isinstance(frame, bytes):
+                    sim_t.extend((time.perf_counter(), t) for t in status_times(frame))
         except Exception:
             return
         finally:
