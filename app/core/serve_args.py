@@ -31,8 +31,9 @@ CLI_FLAGS = {
 COMPENSATIONS = ("gravity", "full")
 """Choices of N of Eq. (11) (validated again by ``robot.controller.ControllerParams``)."""
 DEFAULT_MAX_SESSIONS = 4
-"""Default ``--max-sessions``: per-client sessions measured to run at real time together on the
-project's 2-core machine (``python -m app.server_bench --capacity``, docs/PERFORMANCE.md)."""
+"""Default ``--max-sessions``: one under the per-client sessions measured to run at real time
+together on the project's shared 2-core machine under load (5; 7 when it was quieter:
+``python -m app.server_bench --capacity``, docs/PERFORMANCE.md)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
