@@ -28,6 +28,30 @@ MAX_ITER = 300
 one counts as failed (the command falls back, see :func:`robot.kernels.qp_apply`)."""
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _MAX_ITER = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
+_NO_EQ = np.zeros(0)
+
+
+DECIMALS = 12
+"""Decimals the solution is rounded to before it is used (as the command and as the next warm
+start): far below the solver's tolerance (1e-9), it removes the run-to-run noise of components
+near zero (about 1e-27)."""
+ALIGN = 64
+"""Byte alignment of every array handed to the solver (a cache line, AVX-512's vector width).
+
+proxsuite's solution is not bitwise reproducible: for identical inputs it differed from process
+to process by up to 1e-11 (the alignment of the arrays it reads changes the order of its
+vectorised sums). Handing it every array at a fixed alignment, the rows column-major (no
+conversion copy at a chance address), and rounding its solution (DECIMALS) leaves a noise of
+about 1e-11 rad in q over a run, which the scenes' figures do not show (the barrier-qp runs agree
+to their printed digits from process to process); a run is not bitwise reproducible."""
+
+
+def aligned(shape: tuple[int, ...], order: str = "C") -> FloatArray:
+    """Zeros of ``shape`` whose first element sits on an ``ALIGN``-byte boundary."""
+    size = int(np.prod(shape))
+    raw = np.zeros(size + ALIGN // 8)
+    start = (-raw.ctypes.data % ALIGN) // 8
+    return raw[start : start + size].reshape(shape, order=order)  # type: ignore[call-overload]
 
 
 class BarrierFilter:
@@ -50,11 +74,13 @@ class BarrierFilter:
     def __init__(self, nv: int, n_prim: int, n_obs: int, n_self: int) -> None:
         n, n_in = K.rows_of(n_prim, n_obs, n_self, nv)
         self.nv = nv
-        self.H = np.zeros((n, n), order="F")
-        self.g = np.zeros(n)
-        self.C = np.zeros((n_in, n))
-        self.l = np.zeros(n_in)
-        self.u = np.zeros(n_in)
+        self.H = aligned((n, n), "F")
+        self.g = aligned((n,))
+        self.C = aligned((n_in, n))
+        self.l = aligned((n_in,))
+        self.u = aligned((n_in,))
+        self._x0, self._z0 = aligned((n,)), aligned((n_in,))
+        self._Cf = aligned((n_in * n,))  # the rows in use, column-major, as the solver reads them
         self.rows = 2 * nv + 1
         self.solve_s = 0.0
         self.cold_solves = 0
@@ -77,7 +103,7 @@ class BarrierFilter:
             settings.check_duality_gap = True  # complementarity too, not only the primal and dual residuals
             settings.eps_duality_gap_abs = EPS_GAP
             settings.eps_duality_gap_rel = 0.0
-            settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
             self._solvers[rows] = qp
         return qp
 
@@ -85,9 +111,9 @@ class BarrierFilter:
         """Solve the current QP from scratch (no warm start)."""
         qp, n = self._qp, self.rows
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-        qp.init(self.H, self.g, None, None, self.C[:n], self.l[:n], self.u[:n])
+        qp.init(self.H, self.g, None, None, self._C_in, self.l[:n], self.u[:n])
         qp.solve()
-        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         self.cold_solves += 1
 
     @property
@@ -121,10 +147,16 @@ class BarrierFilter:
         warm = self._started and n in self._solvers
         qp = self._qp = self._solver(n)
         self.u[n - 1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
+        Cf = self._Cf[: n * (self.nv + 1)].reshape((n, self.nv + 1), order="F")
+        Cf[:] = self.C[:n]
+        self._C_in = Cf
         status = None
         if warm:
-            qp.update(H=self.H, g=self.g, C=self.C[:n], l=self.l[:n], u=self.u[:n])
-            qp.solve()
+            x0, z0 = self._x0, self._z0[:n]  # the last solution, as rounded (see DECIMALS)
+            x0[:] = np.round(qp.results.x, DECIMALS)
+            z0[:] = np.round(qp.results.z, DECIMALS)
+            qp.update(H=self.H, g=self.g, C=Cf, l=self.l[:n], u=self.u[:n])
+            qp.solve(x0, _NO_EQ, z0)
             status = qp.results.info.status
         if status is None or status == _MAX_ITER:
             self._cold()
@@ -137,6 +169,5 @@ class BarrierFilter:
         self.solve_s = time.perf_counter() - t0
         info = qp.results.info
         n_obs = motion.shape[0]
-        K.qp_apply(
-            ptrs, prm, geo, pair_index, n_obs, limits, state, out, qp.results.x, info.status == _SOLVED, int(info.iter)
-        )
+        x = np.round(qp.results.x, DECIMALS)
+        K.qp_apply(ptrs, prm, geo, pair_index, n_obs, limits, state, out, x, info.status == _SOLVED, int(info.iter))

@@ -101,8 +101,9 @@ SLACK_EPS = 1.0
 """Quadratic weight of the slack [N·m·s^4/m^2]: only to keep the Hessian positive definite."""
 ROW_EPS = 1e-9
 """Norm of a barrier row's joint part [m/rad] below which no joint moves the pair: no row."""
-SLACK_TOL = 1e-7
-"""Slack [m/s^2] above which a step counts as relaxed."""
+SLACK_TOL = 1e-4
+"""Slack [m/s^2] above which a step counts as relaxed (below it the relaxation moves a distance
+by less than 0.1 um in a 1 ms step; the count then does not hang on the solver's last digits)."""
 
 
 def rows_of(n_prim: int, n_obs: int, n_self: int, nv: int) -> tuple[int, int]:
