@@ -299,6 +299,7 @@ def test_experiment_outputs_every_figure_the_issue_asks(experiment: tuple[dict[s
         "reciprocal",
         "min-distance",
         "squared-distance",
+        "cbf-qp",
         "ev-lambda-1-paper-vm",
     ]
     assert (out / "feeding_clearance_errors.png").stat().st_size > 20000

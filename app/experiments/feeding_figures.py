@@ -29,6 +29,8 @@ def _label(r: RunResult) -> str:
         if s["v_m"] == 0:
             return "no avoidance"
         return f"escape velocity, λ = {s['lambda']:g} m, v_m = {s['v_m']:.3g} m/s"
+    if s.get("barrier"):
+        return f"{s['method']}, d_safe = {s['barrier']['d_safe_m'] * 1000:g} mm"
     return f"{s['method']}, gain {s['gain']:.3g}"
 
 
