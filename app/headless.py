@@ -103,8 +103,10 @@ def run_headless(options: ServeOptions, steps: int) -> dict[str, Any]:
     """The CI mode: the server's simulation core, ``steps`` steps as fast as possible.
 
     Returns:
-        The core's summary plus the scene, the geometry and ``first_step_s``: seconds from
-        the start of this process to the end of its first step (the warm-start figure).
+        The core's summary plus the scene, the geometry, ``first_step_s``: seconds from the
+        start of this process to the end of its first step (the warm-start figure), and
+        ``first_step_cpu_s``: the CPU time the process had used by then (which other jobs on
+        a shared machine do not stretch).
     """
     if steps < 0:
         raise InvalidParameter(f"--headless-steps must be >= 0, got {steps}")
@@ -116,15 +118,17 @@ def run_headless(options: ServeOptions, steps: int) -> dict[str, Any]:
     core = SimCore(robot, options.settings, scene.obstacles, setup=scene.setup)
     t0 = time.perf_counter()
     first: float | None = None
+    first_cpu: float | None = None
     if steps:
         core.step()
-        first = _process_seconds()
+        first, first_cpu = _process_seconds(), time.process_time()
         core.run_steps(steps - 1)
     summary = core.summary(time.perf_counter() - t0)
     return summary | {
         "scene": options.scene,
         "geometry": options.geometry,
         "first_step_s": None if first is None else round(first, 3),
+        "first_step_cpu_s": None if first_cpu is None else round(first_cpu, 3),
     }
 
 
