@@ -202,9 +202,14 @@ def test_unreachable_scheduler_is_refused_within_the_timeout(tmp_path: Path) -> 
 
 
 def test_quick_study_writes_its_folder(tmp_path: Path) -> None:
-    """``lwa4-avoid study --quick``: every method, the table, the summary and the three figures."""
+    """``lwa4-avoid study --quick``: every method, the table, the summary, the tables and the three figures.
+
+    The barrier QP is left out of the feeding family (``--skip``): its step there costs tens of
+    milliseconds (22 spheres, about 50 rows in range), minutes for the three scenes.
+    """
+    argv = ["study", "--quick", "--no-progress", "--out", str(tmp_path), "--skip", "cbf-qp:feeding"]
     out = subprocess.run(
-        [sys.executable, "-m", "app.cli", "study", "--quick", "--no-progress", "--out", str(tmp_path)],
+        [sys.executable, "-m", "app.cli", *argv],
         capture_output=True,
         text=True,
         timeout=300,
@@ -214,12 +219,11 @@ def test_quick_study_writes_its_folder(tmp_path: Path) -> None:
 
     summary = json.loads((tmp_path / "summary.json").read_text())
     table = store.read_runs(tmp_path / store.RUNS_FILE)
-    assert table.num_rows == 3 * 3 * len(methods.labels())
-    assert set(table.column("method").to_pylist()) == set(methods.labels())
-    assert all((tmp_path / f).stat().st_size > 0 for f in ("success.png", "clearance_cdf.png", "paired_clearance.png"))
+    labels = methods.labels()
+    assert table.num_rows == 3 * (3 * len(labels) - ("cbf-qp" in labels))
+    assert set(table.column("method").to_pylist()) == set(labels)
+    for f in ("success.png", "clearance_cdf.png", "paired_clearance.png", "tables.md"):
+        assert (tmp_path / f).stat().st_size > 0
     ok = sum(table.column("success").to_pylist())
-    assert (
-        sum(summary["per_method"]["all"][m]["success"]["k"] for m in methods.labels())
-        + sum(summary["per_method"]["on_path"][m]["success"]["k"] for m in methods.labels())
-        == ok
-    )
+    per = summary["per_method"]
+    assert sum(per["all"][m]["success"]["k"] + per["on_path"][m]["success"]["k"] for m in labels) == ok
