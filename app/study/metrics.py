@@ -128,7 +128,7 @@ def row_of(scene: Scene, method: StudyMethod, sim: Simulation, diverged: bool, w
     ori_deg = np.degrees(rec.view("orientation_error")) if orient and n else np.full(1, math.nan)
     limits = sim.limit_report()
     dt = sim.params.dt * sim.record_every
-    collision = bool((closest < 0.0).any()) or sim.collisions > limits["self_collisions"]
+    collision = bool((closest < 0.0).any()) or sim.collisions > 0  # the plant counts obstacle pairs only
     self_collision = bool((self_min < 0.0).any()) or limits["self_collisions"] > 0
     tracked = float(err_mm.max()) < TRACKING_MM and (not orient or float(np.nanmax(ori_deg)) < ORIENTATION_DEG)
     within = (
