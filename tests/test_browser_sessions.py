@@ -77,7 +77,7 @@ def test_two_tabs_two_sandboxes_and_a_third_is_told_the_server_is_full(
             10,
             "the first tab's obstacle drawn where it was put",
         )
-        time.sleep(1.0)
+        time.sleep(0.5)
         # The other tab's session, its arm's simulation and its drawn obstacle are untouched.
         assert other.obstacle_items()[0][1].centre[0] == x0
         assert other.sim.latest.obstacles[0].centre[0] == x0

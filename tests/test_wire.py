@@ -134,11 +134,11 @@ def test_a_client_receives_under_the_budget_at_steady_state(robot: Any, tmp_path
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
-        time.sleep(3.0)  # the scene's replay and the first plots are not steady state
+        time.sleep(2.0)  # the scene's replay and the first plots are not steady state
         f0 = app.session.frames_sent
         counting.set()
         t0 = time.perf_counter()
-        time.sleep(4.0)
+        time.sleep(3.0)  # three plot updates and ~90 pose frames
         wall = time.perf_counter() - t0
         with lock:
             rate = counts["bytes"] / wall
