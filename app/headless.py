@@ -21,11 +21,14 @@ import math
 import os
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.core.scenes import SCENES
 from app.core.settings import ServeOptions
 from robot.errors import InvalidParameter
+
+if TYPE_CHECKING:  # the model loads inside run_headless (the CLI's parse stays light)
+    from robot.model import RobotModel
 
 CRITERIA = ("collision", "tracking-mm=<mm>", "limits")
 """The criteria ``--fail-on`` knows (comma-separated)."""
@@ -99,8 +102,9 @@ def verdict(summary: dict[str, Any], criteria: tuple[Criterion, ...]) -> list[st
     return broken
 
 
-def run_headless(options: ServeOptions, steps: int) -> dict[str, Any]:
-    """The CI mode: the server's simulation core, ``steps`` steps as fast as possible.
+def run_headless(options: ServeOptions, steps: int, robot: RobotModel | None = None) -> dict[str, Any]:
+    """The CI mode: the server's simulation core, ``steps`` steps as fast as possible, on
+    ``robot`` (``serve --robot``) or else the LWA4 with the tool the scene needs.
 
     Returns:
         The core's summary plus the scene, the geometry, ``first_step_s``: seconds from the
@@ -114,7 +118,8 @@ def run_headless(options: ServeOptions, steps: int) -> dict[str, Any]:
     from robot import model as robot_model
 
     scene = SCENES[options.scene]
-    robot = robot_model.load(geometry=options.geometry, tool=scene.setup.tool)
+    if robot is None:
+        robot = robot_model.load(geometry=options.geometry, tool=scene.setup.tool)
     core = SimCore(robot, options.settings, scene.obstacles, setup=scene.setup)
     t0 = time.perf_counter()
     first: float | None = None

@@ -264,8 +264,11 @@ def main(args: argparse.Namespace) -> int:
     criteria = parse_fail_on(args.fail_on)
     if criteria and args.headless_steps is None:
         raise InvalidParameter("--fail-on needs --headless-steps N (it judges a headless run)")
+    from app.core import robot_arg
+
+    robot = None if robot_arg.is_lwa4(args) else robot_arg.load(args.robot, options.geometry)
     if args.headless_steps is not None:
-        summary = run_headless(options, args.headless_steps)
+        summary = run_headless(options, args.headless_steps, robot)
         broken = verdict(summary, criteria)
         summary["failed"] = broken
         print(json.dumps(summary), flush=True)
@@ -273,9 +276,6 @@ def main(args: argparse.Namespace) -> int:
             print(f"lwa4-avoid serve: failed: {'; '.join(broken)}", file=sys.stderr, flush=True)
             return 1
         return 0
-    from app.core import robot_arg
-
-    robot = None if robot_arg.is_lwa4(args) else robot_arg.load(args.robot, options.geometry)
     app = App(options, robot=robot, sessions=session_options_from_args(args)).start()
     stop = threading.Event()
 
