@@ -23,6 +23,8 @@ EPS_ABS = 1e-9
 EPS_GAP = 1e-7
 """Absolute tolerance on the duality gap (complementary slackness); tighter, a solve whose
 residuals are at 1e-11 can still run out of iterations on the gap's rounding."""
+PROBE_ITER = 40
+"""Warm iterations the hard QP gets while the last step was relaxed."""
 MAX_ITER = 300
 """Iterations after which a solve stops: a warm-started one is then redone from scratch, a cold
 one counts as failed (the command falls back, see :func:`robot.kernels.qp_apply`)."""
@@ -85,13 +87,14 @@ class BarrierFilter:
         self.solve_s = 0.0
         self.cold_solves = 0
         self.relaxed_solves = 0
-        self._solvers: dict[int, proxsuite.proxqp.dense.QP] = {}
-        self._qp = self._solver(self.rows)
-        self._started = False
+        self._solvers: dict[tuple[int, bool], proxsuite.proxqp.dense.QP] = {}
+        self._qp = self._solver(self.rows, False)
+        self._relaxed = False
 
-    def _solver(self, rows: int) -> proxsuite.proxqp.dense.QP:
-        """The solver for a QP of ``rows`` rows (one per size, each warm-started from its last use)."""
-        qp = self._solvers.get(rows)
+    def _solver(self, rows: int, relaxed: bool) -> proxsuite.proxqp.dense.QP:
+        """The solver for a QP of ``rows`` rows, hard or relaxed (one per kind and size, each
+        warm-started from its own last solution)."""
+        qp = self._solvers.get((rows, relaxed))
         if qp is None:
             B = proxsuite.proxqp.dense
             qp = B.QP(self.nv + 1, 0, rows, False, B.HessianType.Dense, B.DenseBackend.PrimalDualLDLT)
@@ -104,17 +107,33 @@ class BarrierFilter:
             settings.eps_duality_gap_abs = EPS_GAP
             settings.eps_duality_gap_rel = 0.0
             settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-            self._solvers[rows] = qp
+            self._solvers[(rows, relaxed)] = qp
         return qp
 
-    def _cold(self) -> None:
+    def _solve(self, n: int, relaxed: bool, max_iter: int) -> object:
+        """Solve the current QP, warm-started when this kind and size was solved before, else cold."""
+        warm = (n, relaxed) in self._solvers
+        qp = self._qp = self._solver(n, relaxed)
+        if not warm:
+            return self._cold_solve(n, relaxed)
+        x0, z0 = self._x0, self._z0[:n]  # its last solution, as rounded (see DECIMALS)
+        x0[:] = np.round(qp.results.x, DECIMALS)
+        z0[:] = np.round(qp.results.z, DECIMALS)
+        qp.settings.max_iter = max_iter
+        qp.update(H=self.H, g=self.g, C=self._C_in, l=self.l[:n], u=self.u[:n])
+        qp.solve(x0, _NO_EQ, z0)
+        return qp.results.info.status
+
+    def _cold_solve(self, n: int, relaxed: bool) -> object:
         """Solve the current QP from scratch (no warm start)."""
-        qp, n = self._qp, self.rows
+        qp = self._qp = self._solver(n, relaxed)
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        qp.settings.max_iter = MAX_ITER
         qp.init(self.H, self.g, None, None, self._C_in, self.l[:n], self.u[:n])
         qp.solve()
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         self.cold_solves += 1
+        return qp.results.info.status
 
     @property
     def results(self) -> proxsuite.proxqp.Results:
@@ -135,37 +154,33 @@ class BarrierFilter:
     ) -> None:
         """Assemble, solve and apply one step's QP (after :func:`robot.kernels.control_step`).
 
-        Two stages: the barriers hard first (the slack held at 0), warm-started; only when that
-        QP has no solution are the barriers relaxed through the penalised slack. A warm start
-        that stops short (the active set jumped) is redone from scratch before giving up.
+        Two stages, each with its own solvers: the barriers hard first (the slack held at 0),
+        warm-started; only when that QP has no solution are the barriers relaxed through the
+        penalised slack. A warm start that stops short (the active set jumped) is redone from
+        scratch before giving up, except while the last step was relaxed too: proving a QP
+        infeasible costs the solver hundreds of iterations, so there the hard QP gets
+        ``PROBE_ITER`` warm iterations and then the relaxed QP is solved.
         """
         active = K.qp_assemble(
             ptrs, prm, geo, pair_index, obstacles, motion, limits, state, out, self.H, self.g, self.C, self.l, self.u
         )
         t0 = time.perf_counter()
         self.rows = n = int(active) + 2 * self.nv + 1
-        warm = self._started and n in self._solvers
-        qp = self._qp = self._solver(n)
-        self.u[n - 1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
         Cf = self._Cf[: n * (self.nv + 1)].reshape((n, self.nv + 1), order="F")
         Cf[:] = self.C[:n]
         self._C_in = Cf
-        status = None
-        if warm:
-            x0, z0 = self._x0, self._z0[:n]  # the last solution, as rounded (see DECIMALS)
-            x0[:] = np.round(qp.results.x, DECIMALS)
-            z0[:] = np.round(qp.results.z, DECIMALS)
-            qp.update(H=self.H, g=self.g, C=Cf, l=self.l[:n], u=self.u[:n])
-            qp.solve(x0, _NO_EQ, z0)
-            status = qp.results.info.status
-        if status is None or status == _MAX_ITER:
-            self._cold()
-            status = qp.results.info.status
-        if status != _SOLVED:  # stage 2: no command meets every barrier within the limits
+        self.u[n - 1] = 0.0  # stage 1: sigma = 0, the barriers hold exactly
+        status = self._solve(n, relaxed=False, max_iter=PROBE_ITER if self._relaxed else MAX_ITER)
+        if status == _MAX_ITER and not self._relaxed:
+            status = self._cold_solve(n, relaxed=False)
+        self._relaxed = status != _SOLVED
+        if self._relaxed:  # stage 2: no command meets every barrier within the limits
             self.u[n - 1] = np.inf
-            self._cold()
+            status = self._solve(n, relaxed=True, max_iter=MAX_ITER)
+            if status == _MAX_ITER:
+                status = self._cold_solve(n, relaxed=True)
             self.relaxed_solves += 1
-        self._started = True
+        qp = self._qp
         self.solve_s = time.perf_counter() - t0
         info = qp.results.info
         n_obs = motion.shape[0]

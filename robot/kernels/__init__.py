@@ -29,7 +29,15 @@ Two identities, exact in real arithmetic, keep the controller O(m nv) instead of
 
 from __future__ import annotations
 
-from robot.kernels.barrier import count_qp, obstacle_pair_terms, point_motion, qp_apply, qp_assemble, rows_of
+from robot.kernels.barrier import (
+    SLACK_TOL,
+    count_qp,
+    obstacle_pair_terms,
+    point_motion,
+    qp_apply,
+    qp_assemble,
+    rows_of,
+)
 from robot.kernels.control import (
     computed_torque,
     damped_pinv,
@@ -328,6 +336,7 @@ __all__ = [
     "SELF_PA",
     "SELF_PB",
     "SELF_U",
+    "SLACK_TOL",
     "ST_GPREV",
     "ST_N",
     "ST_Q",
