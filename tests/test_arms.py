@@ -298,7 +298,9 @@ def test_serve_robot_panda_draws_the_panda(tmp_path: Path) -> None:
                     button.click(timeout=2000)
                 except Exception:
                     pass
-            page.evaluate("document.querySelectorAll('.mantine-Notification-root').forEach(e => e.remove())")
+            page.add_style_tag(
+                content=".mantine-Notification-root { display: none !important; }"
+            )  # hidden, not removed: React owns the nodes
             page.mouse.move(200, 200)
             time.sleep(1.0)
             shots.mkdir(parents=True, exist_ok=True)
