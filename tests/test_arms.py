@@ -293,14 +293,9 @@ def test_serve_robot_panda_draws_the_panda(tmp_path: Path) -> None:
             hand = "/arm/visual/" + "/".join([f"panda_link{k}" for k in range(1, 9)] + ["panda_hand"])
             page.wait_for_function(f"!!window.__viserMutable.nodeRefFromName[{hand!r}]", timeout=60000)
             _frames(page)
-            for button in page.locator(".mantine-Notification-closeButton").all():
-                try:  # the software-rendering notice, in the way of the picture
-                    button.click(timeout=2000)
-                except Exception:
-                    pass
-            page.add_style_tag(
-                content=".mantine-Notification-root { display: none !important; }"
-            )  # hidden, not removed: React owns the nodes
+            # the software-rendering notice, in the way of the picture: hidden by a style rule (removing
+            # the nodes or racing its close button made React tear the page down)
+            page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
             page.mouse.move(200, 200)
             time.sleep(1.0)
             shots.mkdir(parents=True, exist_ok=True)

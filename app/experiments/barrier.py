@@ -28,19 +28,15 @@ from typing import Any
 import numpy as np
 
 from app.experiments.feeding import feeding_spec, matched_v_m, reference_speed, run_feeding
-from app.experiments.moving import APPROACH_DURATION, APPROACH_T0
-from app.experiments.paper import benchmark_spec
+from app.experiments.moving import as_approach
+from app.experiments.paper import benchmark_spec, planar_spec
 from app.experiments.results import Experiment, RunResult
 from app.experiments.runner import run_batch
 from app.experiments.specs import (
-    APPROACH_END,
-    APPROACH_SPEED,
-    APPROACH_START,
     FEEDING_SPEED,
     PAPER_LAMBDA,
     PAPER_SPEED,
     PAPER_V_M,
-    PLANAR_TASK_AXES,
     Options,
     RunSpec,
 )
@@ -84,29 +80,9 @@ def _pair(spec: RunSpec, scene: str) -> list[RunSpec]:
 def scene_specs(opts: Options) -> dict[str, list[RunSpec]]:
     """The two runs of every scene (the feeding ones run through the feeding scene's own loop)."""
     lam = PAPER_LAMBDA
-    planar = RunSpec(
-        "",
-        "planar",
-        EV,
-        replace(opts.controller, task_axes=PLANAR_TASK_AXES),
-        opts.dt,
-        opts.duration,
-        PAPER_V_M,
-        lam,
-        joint_limits=opts.joint_limits,
-        torque_limits=opts.torque_limits,
-        geometry=opts.geometry,
-        csv_rate=50.0,
-    )
+    planar = planar_spec(opts, "", PAPER_V_M, lam)
     line = benchmark_spec(opts, "", EV, PAPER_V_M, lam, PAPER_SPEED)
-    approach = ConstantApproach(APPROACH_START, APPROACH_END, APPROACH_SPEED, APPROACH_T0)
-    moving = replace(
-        line,
-        scene="approach",
-        duration=APPROACH_DURATION if opts.duration is None else opts.duration,
-        obstacle_motion=ObstacleMotion((approach,), (0.0,), label="approach"),
-        extra=(("part", "approach"), ("feed", "raw")),
-    )
+    moving = as_approach(opts, line, "")
     conflict = replace(
         line,
         duration=CONFLICT_DURATION if opts.duration is None else opts.duration,

@@ -107,14 +107,19 @@ def step_specs(opts: Options, v_m: float, lam: float, speed: float) -> list[RunS
     return specs
 
 
+def as_approach(opts: Options, spec: RunSpec, label: str) -> RunSpec:
+    """``spec`` (a 6.2 run) in the approach scene: the tip held, the obstacle driven at the forearm."""
+    motion = ObstacleMotion((APPROACH,), (0.0,), label="approach")
+    duration = APPROACH_DURATION if opts.duration is None else opts.duration
+    extra = (("part", "approach"), ("feed", "raw"))
+    return replace(spec, label=label, scene="approach", duration=duration, obstacle_motion=motion, extra=extra)
+
+
 def approach_specs(opts: Options, methods: tuple[str, ...], v_m: float, lams: tuple[float, ...]) -> list[RunSpec]:
     """The approach runs: no avoidance, the escape velocity per lambda, the baselines."""
-    motion = ObstacleMotion((APPROACH,), (0.0,), label="approach")
-    extra = (("part", "approach"), ("feed", "raw"))
-    duration = APPROACH_DURATION if opts.duration is None else opts.duration
 
     def approach(spec: RunSpec, label: str) -> RunSpec:
-        return replace(spec, label=label, scene="approach", duration=duration, obstacle_motion=motion, extra=extra)
+        return as_approach(opts, spec, label)
 
     ev = EscapeVelocity.name
     specs = [approach(benchmark_spec(opts, "", ev, 0.0, PAPER_LAMBDA, 0.06), "approach-no-avoidance")]

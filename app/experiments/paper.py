@@ -70,21 +70,13 @@ def benchmark_spec(opts: Options, label: str, method: str, v_m: float, lam: floa
     return matched_spec(spec, method, target)
 
 
-def planar_two_obstacles(opts: Options) -> Experiment:
-    """Section 6.1 (Figs. 9-10): every method at the escape-velocity method's initial null-space speed.
-
-    The paper gives no gains for 6.1; the section 6.2 gains (Kp = Kv = 200, K_N = 170) are used.
-    """
-    preset = PRESETS["planar-two-obstacles"]
-    v_m = float(single("vm", opts.vm, preset.v_m))
-    lam = float(single("lambda", opts.lam, preset.length_scale))
-    methods = opts.methods or preset.methods
-    controller = replace(opts.controller, task_axes=PLANAR_TASK_AXES)
-    ev = RunSpec(
-        EscapeVelocity.name,
+def planar_spec(opts: Options, label: str, v_m: float, lam: float) -> RunSpec:
+    """A section 6.1 escape-velocity run: the tip's x and z held, the options' reading."""
+    return RunSpec(
+        label,
         "planar",
         EscapeVelocity.name,
-        controller,
+        replace(opts.controller, task_axes=PLANAR_TASK_AXES),
         opts.dt,
         opts.duration,
         v_m,
@@ -94,6 +86,19 @@ def planar_two_obstacles(opts: Options) -> Experiment:
         geometry=opts.geometry,
         csv_rate=50.0,
     )
+
+
+def planar_two_obstacles(opts: Options) -> Experiment:
+    """Section 6.1 (Figs. 9-10): every method at the escape-velocity method's initial null-space speed.
+
+    The paper gives no gains for 6.1; the section 6.2 gains (Kp = Kv = 200, K_N = 170) are used.
+    """
+    preset = PRESETS["planar-two-obstacles"]
+    v_m = float(single("vm", opts.vm, preset.v_m))
+    lam = float(single("lambda", opts.lam, preset.length_scale))
+    methods = opts.methods or preset.methods
+    ev = planar_spec(opts, EscapeVelocity.name, v_m, lam)
+    controller = ev.controller
     reference = make_run_objective(ev)
     target = scene_null_space_speed("planar", controller, reference, opts.geometry)
     specs = [ev if m == EscapeVelocity.name else replace(matched_spec(ev, m, target), label=m) for m in methods]
